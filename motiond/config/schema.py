@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from motiond.kinematics.dynamics import RigidBody
 from motiond.kinematics.stewart import Geometry, circle_joints
 
 Array = NDArray[np.float64]
@@ -90,14 +91,18 @@ class GeometryConfig:
         platform = (
             self.platform_joints
             if self.platform_joints is not None
-            else circle_joints(self.platform_radius, self.platform_joint_angle, self.platform_joint_height)
+            else circle_joints(
+                self.platform_radius, self.platform_joint_angle, self.platform_joint_height
+            )
         )
         position = (
             self.neutral_position
             if self.neutral_position is not None
             else np.array([0.0, 0.0, -self.neutral_height])
         )
-        orientation = self.neutral_orientation if self.neutral_orientation is not None else np.zeros(3)
+        orientation = (
+            self.neutral_orientation if self.neutral_orientation is not None else np.zeros(3)
+        )
         return Geometry(base, platform, np.concatenate([position, orientation]))
 
 
@@ -107,9 +112,16 @@ class PlatformConfig:
 
     mass: float = spec(250.0, "mass", lo=0.0, lo_open=True, doc="kg, platform + seat + operator")
     height: float = spec(0.3, "length", lo=0.0, doc="hp of eqs. 3.58-3.60 (an assumption)")
-    radius: float | None = spec(None, "length", lo=0.0, optional=True, doc="default: platform_radius")
+    radius: float | None = spec(
+        None, "length", lo=0.0, optional=True, doc="default: platform_radius"
+    )
     inertia: Array | None = spec(
-        None, "inertia", kind="array", shape=(3,), optional=True, doc="principal Ixx Iyy Izz, kg m^2"
+        None,
+        "inertia",
+        kind="array",
+        shape=(3,),
+        optional=True,
+        doc="principal Ixx Iyy Izz, kg m^2",
     )
 
     def principal_inertia(self, platform_radius: float) -> Array:
@@ -267,3 +279,29 @@ class Config:
     loop: LoopConfig = field(default_factory=LoopConfig)
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     driver: DriverConfig = field(default_factory=DriverConfig)
+
+    def rigid_body(self) -> RigidBody:
+        """Mass properties for the dynamics (§3.2): platform, its inertia and the actuators."""
+        return RigidBody(
+            mass=self.platform.mass,
+            inertia=self.platform.principal_inertia(self.geometry.platform_radius),
+            moving_mass=self.actuators.moving_mass,
+            actuator_mass=self.actuators.mass,
+        )
+
+    def workspace_limits(self) -> WorkspaceLimits:
+        """Workspace limits (SPEC §2): length range, Table 1.2 envelope, joints, cond(J) margins."""
+        from motiond.kinematics.workspace import WorkspaceLimits
+
+        t, r = self.envelope.translation, self.envelope.rotation
+        return WorkspaceLimits.for_geometry(
+            self.geometry.geometry(),
+            length_min=self.actuators.length_min,
+            length_max=self.actuators.length_max,
+            envelope=np.array([t, t, t, r, r, r]),
+            joint_angle_max=self.geometry.joint_angle_max,
+            base_mount_tilt=self.geometry.base_mount_tilt,
+            platform_mount_tilt=self.geometry.platform_mount_tilt,
+            condition_clamp=self.limits.condition_clamp,
+            condition_trip=self.limits.condition_trip,
+        )

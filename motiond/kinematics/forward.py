@@ -201,7 +201,9 @@ class ForwardKinematics:
             sol.iterations = int(iterations)
             sol.residual = float(residual)
         else:
-            ref = solve_forward(self.geometry, lengths, self._guess, self.tolerance, self.max_iterations)
+            ref = solve_forward(
+                self.geometry, lengths, self._guess, self.tolerance, self.max_iterations
+            )
             sol.pose[:] = ref.pose
             sol.iterations = ref.iterations
             sol.residual = ref.residual

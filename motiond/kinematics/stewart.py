@@ -23,7 +23,9 @@ Array = NDArray[np.float64]
 def thesis_joint_angles(gamma: float) -> Array:
     """Joint angles of Appendix C (``plotsingratios.m``): ``g, 120-g, 120+g, -120-g, -120+g, -g``."""
     offset = 2.0 * np.pi / 3.0
-    return np.array([gamma, offset - gamma, offset + gamma, -offset - gamma, -offset + gamma, -gamma])
+    return np.array(
+        [gamma, offset - gamma, offset + gamma, -offset - gamma, -offset + gamma, -gamma]
+    )
 
 
 def circle_joints(radius: float, gamma: float, height: float = 0.0) -> Array:
@@ -46,7 +48,11 @@ class Geometry:
     neutral: Array = field(default_factory=lambda: np.array([0.0, 0.0, -2.5, 0.0, 0.0, 0.0]))
 
     def __post_init__(self) -> None:
-        for name, shape in (("base_joints", (6, 3)), ("platform_joints", (6, 3)), ("neutral", (6,))):
+        for name, shape in (
+            ("base_joints", (6, 3)),
+            ("platform_joints", (6, 3)),
+            ("neutral", (6,)),
+        ):
             value = np.array(getattr(self, name), dtype=np.float64)
             if value.shape != shape:
                 raise ValueError(f"{name}: expected shape {shape}, got {value.shape}")
@@ -68,7 +74,9 @@ class Geometry:
         """The thesis parametrisation (Table 1.1, eqs. 2.2-2.3, Appendix C); angles in rad."""
         return cls(
             base_joints=circle_joints(base_radius, base_joint_angle),
-            platform_joints=circle_joints(platform_radius, platform_joint_angle, platform_joint_height),
+            platform_joints=circle_joints(
+                platform_radius, platform_joint_angle, platform_joint_height
+            ),
             neutral=np.array([0.0, 0.0, -neutral_height, 0.0, 0.0, 0.0]),
         )
 
@@ -148,7 +156,9 @@ def jacobian_dot(geometry: Geometry, pose: Array, twist: Array) -> Array:
     legs = leg_state(geometry, pose)
     J = jacobian_from_legs(legs)
     l_dot = J @ twist
-    return np.asarray((_u_dot(geometry, legs, pose, twist) - J * l_dot[:, None]) / legs.lengths[:, None])
+    return np.asarray(
+        (_u_dot(geometry, legs, pose, twist) - J * l_dot[:, None]) / legs.lengths[:, None]
+    )
 
 
 def jacobian_ddot(geometry: Geometry, pose: Array, twist: Array, acceleration: Array) -> Array:
@@ -181,10 +191,14 @@ def actuator_velocities(geometry: Geometry, pose: Array, twist: Array) -> Array:
 
 def twist_from_actuator_velocities(geometry: Geometry, pose: Array, l_dot: Array) -> Array:
     """Eq. 2.27: ``twist = J^-1 l_dot`` (solved, not inverted)."""
-    return np.asarray(np.linalg.solve(jacobian(geometry, pose), np.asarray(l_dot, dtype=np.float64)))
+    return np.asarray(
+        np.linalg.solve(jacobian(geometry, pose), np.asarray(l_dot, dtype=np.float64))
+    )
 
 
-def actuator_accelerations(geometry: Geometry, pose: Array, twist: Array, acceleration: Array) -> Array:
+def actuator_accelerations(
+    geometry: Geometry, pose: Array, twist: Array, acceleration: Array
+) -> Array:
     """Eq. 2.28: ``l_ddot = J̇ twist + J [a, alpha]`` (m/s^2)."""
     twist = np.asarray(twist, dtype=np.float64)
     return np.asarray(

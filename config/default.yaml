@@ -1,0 +1,102 @@
+# motiond default configuration: the thesis simulator (SPEC §2; thesis = reference/motion-simulator-thesis).
+# Bare numbers are SI (m, rad, s, kg, N, Pa, m^3/s). Unit suffixes convert: _deg _deg_s _deg_s2
+# _deg_s3 _in _mm _psi _bar _mpa _gpm _lpm _gal _l; temperatures are keys ending in _c (°C).
+# Unknown keys are rejected. `motiond config show` prints the effective values in SI.
+
+geometry:
+  platform_radius: 0.5            # m, rp (Table 1.1)
+  platform_joint_angle_deg: 8.0   # gp (Appendix C)
+  base_radius: 1.0                # m, rb
+  base_joint_angle_deg: 51.25     # gb (Appendix C; Table 1.1 rounds to 51)
+  neutral_height: 2.5             # m: neutral pose z = -2.5 m in the base frame
+  platform_joint_height: 0.0      # m above the platform CoM (eq. 2.2 has hp/2; Appendix C uses 0)
+  # or any 6-6 geometry (explicit wins; joints need not be coplanar):
+  # base_joints: [[x, y, z], ...six]        # base frame, m
+  # platform_joints: [[x, y, z], ...six]    # platform frame, m
+  # neutral_position: [x, y, z]             # base frame, m
+  # neutral_orientation_deg: [roll, pitch, yaw]
+  base_mount_tilt_deg: 45.0       # base joint mounts, from vertical toward the centre (§3.5.1)
+  platform_mount_tilt_deg: 0.0    # platform joint mounts, from vertical
+  joint_angle_max_deg: 45.0       # leg within 45° of its mount axis (§3.5.1)
+
+platform:
+  mass: 250.0                     # kg, platform + seat + operator (§3.2)
+  height: 0.3                     # m, hp of the solid-cylinder inertia (eqs. 3.58-3.60), an assumption
+
+actuators:
+  length_min: 1.778               # m, joint centre to joint centre: 70 in (Fig. 4.44)
+  length_max: 3.150               # m, 70 + 54 in stroke (stop tube, §3.3), SPEC §2 rounding
+  bore_in: 1.5                    # Table 4.7
+  rod_in: 1.0
+  mass: 40.0                      # kg, whole actuator (§3.2)
+  moving_mass: 8.0                # kg, piston + rod (assumption)
+  dead_volume: 5.0e-5             # m^3 at the blind end (assumption)
+  viscous_damping: 5000.0         # N s/m, B (Table 4.7)
+  force_limit: 4000.0             # N (Table 3.5)
+  speed_limit: 1.5                # m/s
+  acceleration_limit: 11.0        # m/s^2
+
+fluid:
+  bulk_modulus_mpa: 900.0         # Table 4.7
+  density: 858.2                  # kg/m^3
+
+valve:
+  discharge_coefficient: 0.611    # Cd = pi / (pi + 2)
+  port_width_mm: 5.7
+  underlap: 55.4e-6               # m
+  spool_stroke_mm: 3.6            # +/- (derived, SPEC §2)
+  natural_frequency: 100.0        # Hz, 2nd-order spool dynamics (§3.3)
+  damping: 0.7
+  full_stroke_time: 0.010         # s, rate limit: 0 -> full stroke
+
+power_unit:
+  supply_pressure_psi: 2000.0     # Table 4.7 (2500 psi design maximum)
+  tank_pressure: 0.0
+  pump_flow_gpm: 30.0             # pressure-compensated pump
+  accumulator_count: 2
+  accumulator_volume_gal: 10.0
+  accumulator_precharge_psi: 1000.0   # assumption
+  polytropic_index: 1.4               # assumption
+  relief_pressure_psi: 2300.0         # assumption
+
+envelope:                         # Table 1.2, per axis, neutral-relative
+  translation: 1.0                # m
+  rotation_deg: 45.0
+  velocity: 1.0                   # m/s
+  angular_velocity_deg_s: 30.0
+  acceleration: 9.8               # m/s^2
+  angular_acceleration_deg_s2: 400.0
+  jerk: 50.0                      # m/s^3 (trajectory generator)
+  angular_jerk_deg_s3: 1000.0
+
+limits:
+  condition_clamp: 30.0           # cond(J): commands clamped here (neutral is ~7.3)
+  condition_trip: 60.0            # cond(J): trip
+  transducer_margin_mm: 10.0      # plausible lengths: limits +/- this
+  transducer_rate_max: 2.0        # m/s
+  transducer_stale_cycles: 3
+  spool_tolerance: 0.10           # fraction of stroke ...
+  spool_tolerance_time: 0.020     # ... for this long
+  supply_pressure_low_psi: 1600.0   # park below
+  supply_pressure_high_psi: 2600.0  # isolation off above
+  command_stale_time: 0.100       # s without a command while engaged -> holding
+  holding_time: 2.0               # s holding -> parking
+  heartbeat_timeout: 0.010        # s, controller -> watchdog (10 ms on the simulator PC)
+
+park:                             # boarding pose: level, below neutral
+  heave: -0.5                     # m from neutral
+  speed: 0.1                      # m/s
+  acceleration: 0.5               # m/s^2
+
+loop:
+  rate_hz: 1000.0                 # 250-2000
+
+zenoh:
+  prefix: motiond
+  listen: tcp/127.0.0.1:7447      # peer mode, multicast scouting off
+  state_rate_hz: 100.0
+  session: {}                     # passed through to zenoh.Config for a lab network
+
+driver:
+  name: sim                       # the simulated plant; `can` for the DAQ
+  options: {}
