@@ -88,8 +88,25 @@ park:                             # boarding pose: level, below neutral
   speed: 0.1                      # m/s
   acceleration: 0.5               # m/s^2
 
+control:                          # the valve law (SPEC §4 step 7)
+  law: full                       # full | thesis (x = Kp (l_d - l), eq. 4.105, raw setpoints)
+  proportional_gain: 0.025        # thesis Kp, m of spool per m of length error
+  gain_margin: 0.5                # position gain = this x the Routh-Hurwitz bound (eq. 4.109)
+  position_gain_max: 60.0         # 1/s, cap of the scheduled position gain
+  target_damping: 0.7             # hydraulic damping reached with pressure feedback
+  velocity_feedforward: true
+  flow_feedforward: true          # Q = A l_dot_d + (V / beta) P_dot_d
+  force_feedforward: true         # inverse dynamics (eq. 4.78) for the pressure setpoint
+  load_pressure_compensation: true    # orifice inverse at the measured load pressure
+  pressure_feedback: true         # adds damping
+  trajectory: true                # false: raw setpoints straight to the actuator loops
+
 loop:
   rate_hz: 1000.0                 # 250-2000
+  fifo_priority: 0                # SCHED_FIFO priority (1-99); 0 = SCHED_OTHER (the systemd unit sets it)
+  cpu: -1                         # pin the loop to one CPU; -1 = any
+  lock_memory: false              # mlockall (the systemd unit allows it)
+  cpu_dma_latency: true           # hold /dev/cpu_dma_latency at 0 while running (keeps the CPU out of deep idle)
 
 zenoh:
   prefix: motiond

@@ -20,6 +20,8 @@ COMMAND_MODULES = (
     "motiond.commands.config_cmd",
     "motiond.commands.analysis",
     "motiond.commands.sim_cmd",
+    "motiond.commands.run_cmd",
+    "motiond.commands.client_cmd",
 )
 
 

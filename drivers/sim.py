@@ -1,0 +1,106 @@
+"""The in-process simulated plant as a driver (SPEC §3): ``driver: {name: sim}``.
+
+Each ``write()`` advances the plant (:class:`sim.plant.Plant`) by one control period with
+the outputs it is given; ``read()`` returns the plant's latest DAQ readings as
+:class:`~drivers.base.DriverInputs`. The loop calls read, then write, so the plant runs in
+lockstep with the loop: as fast as the caller calls it (tests, benchmarks) or in real time
+under ``motiond run``. Like the DAQ, it drops the isolation valves by itself when the enable
+is not refreshed within ``deadman_timeout`` (20 ms) and keeps them dropped until the enable
+is written False once (re-armed).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from drivers.base import Driver, DriverInputs, DriverOutputs, FaultInjector
+from motiond.config import Config
+
+DEADMAN_TIMEOUT = 0.020  # s (SPEC §6)
+
+
+class SimDriver(Driver, FaultInjector):
+    """The simulated hydraulic plant behind the driver interface."""
+
+    name = "sim"
+
+    def __init__(
+        self,
+        config: Config,
+        *,
+        seed: int | None = None,
+        compiled: bool = True,
+        clock: Callable[[], float] | None = None,
+        relative_pose: list[float] | None = None,
+        deadman_timeout: float = DEADMAN_TIMEOUT,
+    ) -> None:
+        from sim.plant import Plant
+
+        self.plant = Plant(config, seed=seed, compiled=compiled, relative_pose=relative_pose)
+        self.period = 1.0 / config.loop.rate_hz
+        self._clock = clock if clock is not None else time.monotonic
+        self.deadman_timeout = deadman_timeout
+        self._inputs = DriverInputs()
+        self._last_counters = np.full(6, -1, dtype=np.int64)
+        self._last_write: float | None = None
+        self.deadman_dropped = False
+        self._fill(self.plant.read(), self._clock())
+
+    def _fill(self, readings: Any, stamp: float) -> None:
+        inp = self._inputs
+        inp.stamp = stamp
+        inp.actuator_lengths[:] = readings.lengths
+        counters = np.asarray(readings.length_counters)
+        np.not_equal(counters, self._last_counters, out=inp.lengths_fresh)
+        self._last_counters[:] = counters
+        inp.pressure_diff[:] = readings.pressure_diff
+        inp.spool_feedback[:] = readings.spool_feedback
+        inp.supply_pressure = readings.supply_pressure
+        inp.fluid_temperature_c = readings.fluid_temperature_c
+        sw, out = readings.switches, inp.switches
+        out.chicken[0] = sw.chicken_switch_1
+        out.chicken[1] = sw.chicken_switch_2
+        out.actuator_limit[:] = sw.actuator_limit
+        out.platform_limit = sw.platform_limit_chain
+        out.pressure_filter = sw.pressure_filter
+        out.pilot_filter = sw.pilot_filter
+        out.fluid_temperature = sw.fluid_temperature
+        out.fluid_level = sw.fluid_level
+        out.home_button = sw.home_button
+        inp.sequence += 1
+
+    def read(self) -> DriverInputs:
+        """The latest readings (from the last step)."""
+        return self._inputs
+
+    def write(self, outputs: DriverOutputs) -> None:
+        """Advance the plant by one period with these outputs."""
+        now = self._clock()
+        if self._last_write is not None and now - self._last_write > self.deadman_timeout:
+            self.deadman_dropped = True
+        self._last_write = now
+        if not outputs.isolation:
+            self.deadman_dropped = False
+        isolation = outputs.isolation and not self.deadman_dropped
+        self._inputs.isolation_feedback = isolation
+        readings = self.plant.step(
+            outputs.spool_command, isolation, self.period, shutdown=outputs.power_unit_shutdown
+        )
+        self._fill(readings, self._clock())
+
+    def inject_fault(self, name: str, params: dict[str, Any]) -> dict[str, Any]:
+        """A plant fault by name (:mod:`sim.faults`); FaultError (a ValueError) names bad input."""
+        fault = self.plant.inject(name, **params)
+        return {"fault": fault.name, **fault.params}
+
+    def clear_faults(self) -> None:
+        """Clear every injected fault."""
+        self.plant.clear()
+
+    def describe(self) -> dict[str, Any]:
+        """Name, integration and seed."""
+        return {"name": self.name, "compiled": self.plant.compiled}

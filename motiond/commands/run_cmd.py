@@ -1,0 +1,45 @@
+"""``motiond run [--listen ENDPOINT] [--duration S] [--demo NAME]``: the daemon."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from motiond.commands import CommandError, add_command, load_config_arg
+
+
+def _run(args: argparse.Namespace) -> int:
+    from drivers import DriverError
+    from motiond.daemon import Daemon, RunOptions
+    from motiond.demos import DEMOS
+
+    config = load_config_arg(args)
+    if args.demo is not None and args.demo not in DEMOS:
+        raise CommandError(
+            f"--demo: unknown demo {args.demo!r}; available: {', '.join(sorted(DEMOS))}"
+        )
+    if args.duration is not None and not args.duration > 0:
+        raise CommandError(
+            f"--duration: expected a positive number of seconds, got {args.duration}"
+        )
+    try:
+        daemon = Daemon(
+            config, RunOptions(listen=args.listen, duration=args.duration, demo=args.demo)
+        )
+    except DriverError as exc:
+        raise CommandError(str(exc)) from exc
+    return daemon.run()
+
+
+def register(sub: Any) -> None:
+    """Add ``run``."""
+    parser = add_command(
+        sub, "run", _run, "run the daemon (default: simulated plant, Zenoh peer on loopback)"
+    )
+    parser.add_argument(
+        "--listen", metavar="ENDPOINT", help="Zenoh endpoint to listen on (default from config)"
+    )
+    parser.add_argument(
+        "--duration", type=float, metavar="S", help="stop (park, exit) after S seconds"
+    )
+    parser.add_argument("--demo", metavar="NAME", help="run a built-in maneuver without a client")

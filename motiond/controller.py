@@ -1,0 +1,448 @@
+"""One control cycle, sans I/O (SPEC §4): driver inputs in, driver outputs out.
+
+:class:`Controller` owns the forward kinematics, the velocity estimate, the safety rules and
+mode machine, the trajectory generator and the valve law. The loop runner calls
+:meth:`Controller.cycle` once per period with the driver's latest inputs and the time; new
+pose commands and operator requests come in through :meth:`command` and :meth:`request`.
+Nothing here reads a clock, sleeps, logs or touches the network: events are appended to
+:attr:`Controller.events` for the caller to publish. Poses a client sees are neutral-relative
+(m, rad); the kinematics work in the base frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from drivers.base import DriverInputs, DriverOutputs
+from motiond.config.schema import Config
+from motiond.control import ValveLaw
+from motiond.estimator import VelocityEstimator
+from motiond.kinematics.dynamics import inverse_dynamics, mass_matrix
+from motiond.kinematics.forward import ForwardKinematics
+from motiond.kinematics.rotation import euler_rate_matrix, euler_rate_matrix_dot
+from motiond.kinematics.stewart import condition_number, jacobian_from_legs, leg_state
+from motiond.kinematics.workspace import clamp_pose
+from motiond.trajectory import TrajectoryGenerator
+from safety.modes import Mode, ModeMachine, Transition
+from safety.rules import InputMonitor, Reaction, SafetyLimits, Trip
+
+Array = NDArray[np.float64]
+
+#: how close to the target pose counts as arrived (m, rad) when engaging or parking
+ARRIVED_TRANSLATION = 0.002
+ARRIVED_ROTATION = math.radians(0.2)
+
+
+def safety_limits(config: Config) -> SafetyLimits:
+    """The safety chain's thresholds, from the config."""
+    lim, act = config.limits, config.actuators
+    return SafetyLimits(
+        length_min=act.length_min,
+        length_max=act.length_max,
+        transducer_margin=lim.transducer_margin,
+        transducer_rate_max=lim.transducer_rate_max,
+        transducer_stale_cycles=lim.transducer_stale_cycles,
+        spool_tolerance=lim.spool_tolerance,
+        spool_tolerance_time=lim.spool_tolerance_time,
+        supply_pressure_low=lim.supply_pressure_low,
+        supply_pressure_high=lim.supply_pressure_high,
+        condition_trip=lim.condition_trip,
+    )
+
+
+@dataclass(slots=True)
+class ControllerState:
+    """What the last cycle computed, for the state object of SPEC §5 (SI, rad)."""
+
+    t: float = 0.0
+    pose: Array = field(default_factory=lambda: np.zeros(6))  # neutral-relative
+    setpoint: Array = field(default_factory=lambda: np.zeros(6))  # neutral-relative
+    twist: Array = field(default_factory=lambda: np.zeros(6))
+    lengths: Array = field(default_factory=lambda: np.zeros(6))
+    length_setpoints: Array = field(default_factory=lambda: np.zeros(6))
+    force_setpoints: Array = field(default_factory=lambda: np.zeros(6))
+    pressure_diff: Array = field(default_factory=lambda: np.zeros(6))
+    spool_command: Array = field(default_factory=lambda: np.zeros(6))
+    spool_feedback: Array = field(default_factory=lambda: np.zeros(6))
+    supply_pressure: float = 0.0
+    fluid_temperature_c: float = 0.0
+    isolation: bool = False
+    fk_iterations: int = 0
+    fk_residual: float = 0.0
+    condition: float = 0.0
+
+
+@dataclass(slots=True)
+class _Command:
+    """The latest accepted pose command (neutral-relative)."""
+
+    pose: Array = field(default_factory=lambda: np.zeros(6))
+    velocity: Array = field(default_factory=lambda: np.zeros(6))
+    has_velocity: bool = False
+    received: float = -math.inf
+    fresh: bool = False
+
+
+class Controller:
+    """The control cycle of SPEC §4 with the reactions of SPEC §7."""
+
+    def __init__(self, config: Config) -> None:
+        self.config = config
+        self.period = 1.0 / config.loop.rate_hz
+        self.geometry = config.geometry.geometry()
+        self.neutral = self.geometry.neutral
+        self.body = config.rigid_body()
+        self.workspace = config.workspace_limits()
+        self.fk = ForwardKinematics(self.geometry)
+        self.estimator = VelocityEstimator()
+        self.monitor = InputMonitor(safety_limits(config))
+        self.modes = ModeMachine()
+        self.trajectory = TrajectoryGenerator(config.envelope, self.period)
+        c = config.control
+        self.use_trajectory = c.trajectory
+        self.force_feedforward = c.force_feedforward
+        self.valve = config.valve_cylinder()
+        self.law = ValveLaw(
+            self.valve,
+            law=c.law,
+            proportional_gain=c.proportional_gain,
+            gain_margin=c.gain_margin,
+            position_gain_max=c.position_gain_max,
+            target_damping=c.target_damping,
+            velocity_feedforward=c.velocity_feedforward,
+            flow_feedforward=c.flow_feedforward,
+            load_pressure_compensation=c.load_pressure_compensation,
+            pressure_feedback=c.pressure_feedback,
+        )
+        self.state = ControllerState()
+        self.outputs = DriverOutputs()
+        self.events: list[tuple[str, str, dict[str, Any]]] = []
+        self.active_trips: list[Trip] = []
+        self._warnings: set[str] = set()
+        self._command = _Command()
+        self._last_stamp = math.nan
+        self._engaged_since = 0.0
+        self._hold_expires = False
+        self._client: str | None = None
+        self._cycle = 0
+        self._setpoint_b = self.neutral.copy()  # base frame
+        self._setpoint_vel = np.zeros(6)  # pose rates
+        self._setpoint_acc = np.zeros(6)
+        self._raw_pose = np.zeros(6)
+        self._last_clamped = False
+        self._zero6 = np.zeros(6)
+
+    # --- inputs from the edges ---------------------------------------------------------
+
+    @property
+    def mode(self) -> Mode:
+        """The current mode."""
+        return self.modes.mode
+
+    @property
+    def client(self) -> str | None:
+        """Name of the client that engaged (watched through its liveliness token)."""
+        return self._client
+
+    def command(self, pose: Array, velocity: Array | None, received: float) -> None:
+        """A new accepted pose command (neutral-relative, already inside the envelope)."""
+        cmd = self._command
+        cmd.pose[:] = pose
+        cmd.has_velocity = velocity is not None
+        cmd.velocity[:] = velocity if velocity is not None else 0.0
+        cmd.received = received
+        cmd.fresh = True
+
+    def request(self, kind: str, payload: dict[str, Any], now: float) -> dict[str, Any]:
+        """An operator request (engage, park, stop, reset); returns the reply object."""
+        m = self.modes
+        if kind == "engage":
+            blocking = [t for t in self.active_trips if t.reaction != Reaction.WARNING]
+            change, error = m.engage(now, blocking)
+            if error is not None:
+                return {"ok": False, "error": error}
+            client = payload.get("client")
+            if change is not None or m.mode in (Mode.ENGAGED, Mode.ENGAGING):
+                self._client = client if isinstance(client, str) else None
+            self._transition(change, now)
+            return {"ok": True, "mode": m.mode.value}
+        if kind == "park":
+            self._transition(m.park(now, "park requested"), now)
+            return {"ok": True, "mode": m.mode.value}
+        if kind == "stop":
+            change = m.stop(now, "stop requested")
+            if change is not None:
+                self._hold_expires = False
+            self._transition(change, now)
+            return {"ok": True, "mode": m.mode.value}
+        if kind == "reset":
+            change, error = m.reset(now, self.active_trips)
+            if error is not None:
+                return {"ok": False, "error": error}
+            if change is not None:
+                self.monitor.reset()
+                self.events.append(("reset", "reset", {}))
+            self._transition(change, now)
+            return {"ok": True, "mode": m.mode.value}
+        return {"ok": False, "error": f"unknown request {kind!r}"}
+
+    def client_lost(self, now: float) -> None:
+        """The engaging client's liveliness token disappeared: hold, then park."""
+        name = self._client
+        self._client = None
+        self.events.append(("client_lost", f"client {name!r} lost", {"client": name}))
+        change = self.modes.command_stale(now, f"client {name!r} lost")
+        if change is not None:
+            self._hold_expires = True
+        self._transition(change, now)
+
+    # --- the cycle -----------------------------------------------------------------------
+
+    def cycle(self, inputs: DriverInputs, now: float, overran: bool = False) -> DriverOutputs:
+        """One control cycle at time ``now`` (s, monotonic) on the driver's latest inputs."""
+        self._cycle += 1
+        st = self.state
+        dt = inputs.stamp - self._last_stamp if math.isfinite(self._last_stamp) else self.period
+        self._last_stamp = inputs.stamp
+        lengths = inputs.actuator_lengths
+        mon = self.monitor
+        trips = mon.check_transducers(lengths, inputs.lengths_fresh, dt, inputs.frame_faults)
+        trips += mon.check_spools(
+            self.outputs.spool_command,
+            inputs.spool_feedback,
+            now,
+            self.modes.isolation and inputs.isolation_feedback,
+        )
+        sw = inputs.switches
+        trips += mon.check_switches(
+            sw.chicken,
+            sw.actuator_limit,
+            sw.platform_limit,
+            sw.pressure_filter,
+            sw.pilot_filter,
+            sw.fluid_temperature,
+            sw.fluid_level,
+        )
+        trips += mon.check_supply(inputs.supply_pressure)
+        # forward kinematics, warm-started (SPEC §4 step 3)
+        if np.all(np.isfinite(lengths)):
+            sol = self.fk.solve(lengths)
+            fk_ok, residual, iterations = sol.converged, sol.residual, sol.iterations
+            pose_b = sol.pose
+        else:
+            fk_ok, residual, iterations = False, math.inf, 0
+            pose_b = self.fk._last  # the last good pose
+        twist = self.estimator.update(pose_b, dt)
+        legs = leg_state(self.geometry, pose_b)
+        cond = condition_number(jacobian_from_legs(legs))
+        trips += mon.check_motion(fk_ok, residual, cond)
+        trips += mon.check_overruns(self._cycle, overran)
+        self.active_trips = trips
+        self._apply_trips(trips, now, inputs.stamp)
+
+        # setpoints (SPEC §4 steps 5-6)
+        self._advance_mode(pose_b, now)
+        self._setpoint_kinematics()
+
+        # valve commands (step 7)
+        out = self.outputs
+        out.isolation = self.modes.isolation
+        if out.isolation:
+            spool = self.law.command(
+                lengths,
+                st.length_setpoints,
+                self._l_dot_d,
+                st.force_setpoints,
+                inputs.pressure_diff,
+                inputs.supply_pressure,
+                dt,
+            )
+            out.spool_command[:] = spool
+        else:
+            out.spool_command[:] = 0.0
+            self.law.reset()
+        out.power_unit_shutdown = self.modes.shutdown_requested and self.modes.mode == Mode.FAULT
+
+        st.t = now
+        np.subtract(pose_b, self.neutral, out=st.pose)
+        st.twist[:] = twist
+        st.lengths[:] = lengths
+        st.pressure_diff[:] = inputs.pressure_diff
+        st.spool_command[:] = out.spool_command
+        st.spool_feedback[:] = inputs.spool_feedback
+        st.supply_pressure = inputs.supply_pressure
+        st.fluid_temperature_c = inputs.fluid_temperature_c
+        st.isolation = out.isolation
+        st.fk_iterations = iterations
+        st.fk_residual = residual
+        st.condition = cond
+        return out
+
+    # --- pieces of the cycle -------------------------------------------------------------
+
+    def _transition(self, change: Transition | None, now: float) -> None:
+        if change is None:
+            return
+        self.events.append(
+            ("mode", change.reason, {"from": change.previous.value, "to": change.mode.value})
+        )
+        self._enter(change.mode, now)
+
+    def _apply_trips(self, trips: list[Trip], now: float, stamp: float) -> None:
+        warnings = {t.name for t in trips if t.reaction == Reaction.WARNING}
+        for t in trips:
+            if t.name in warnings and t.name not in self._warnings:
+                self.events.append(("warning", t.reason, dict(t.values, name=t.name)))
+        self._warnings = warnings
+        if not trips:
+            return
+        change, new = self.modes.trip(now, trips)
+        for t in new:
+            values = dict(t.values, name=t.name, reaction=t.reaction.value)
+            values["latency_s"] = max(now - stamp, 0.0)
+            self.events.append(("trip", t.reason, values))
+        if change is not None:
+            self._hold_expires = False
+        self._transition(change, now)
+
+    def _enter(self, mode: Mode, now: float) -> None:
+        """Set the trajectory up for a new mode."""
+        traj = self.trajectory
+        current = self._setpoint_b - self.neutral
+        if mode in (Mode.SAFE, Mode.FAULT):
+            self._client = None
+            return
+        if mode == Mode.ENGAGING:
+            measured = self.state.pose
+            traj.reset(measured)
+            self._setpoint_b[:] = measured + self.neutral
+            traj.set_limits_park(self.config.park.speed, self.config.park.acceleration)
+            traj.set_target(self._zero6)
+        elif mode == Mode.ENGAGED:
+            traj.set_limits()
+            self._engaged_since = now
+            self._command.received = now  # staleness counts from here
+            self._command.fresh = False
+            traj.set_target(current)
+        elif mode == Mode.HOLDING:
+            traj.set_limits()
+            traj.set_target(current)
+        elif mode == Mode.PARKING:
+            traj.set_limits_park(self.config.park.speed, self.config.park.acceleration)
+            park = np.zeros(6)
+            park[2] = self.config.park.heave
+            traj.set_target(park)
+
+    def _arrived(self, target_rel: Array, pose_b: Array) -> bool:
+        err = pose_b - self.neutral - target_rel
+        return bool(
+            np.all(np.abs(err[:3]) < ARRIVED_TRANSLATION)
+            and np.all(np.abs(err[3:]) < ARRIVED_ROTATION)
+        )
+
+    def _advance_mode(self, pose_b: Array, now: float) -> None:
+        m = self.modes
+        mode = m.mode
+        limits = self.config.limits
+        if mode in (Mode.SAFE, Mode.FAULT):
+            self._setpoint_b[:] = pose_b
+            self._setpoint_vel[:] = 0.0
+            self._setpoint_acc[:] = 0.0
+            return
+        cmd = self._command
+        if mode == Mode.ENGAGED:
+            if cmd.fresh:
+                cmd.fresh = False
+                self._new_target(cmd, now)
+            elif now - cmd.received > limits.command_stale_time:
+                change = m.command_stale(now, "command stream stale")
+                if change is not None:
+                    self._hold_expires = True
+                self._transition(change, now)
+        elif mode == Mode.HOLDING and self._hold_expires and now - m.since > limits.holding_time:
+            self._transition(m.holding_expired(now), now)
+        if self.use_trajectory or m.mode != Mode.ENGAGED:
+            sample = self.trajectory.step()
+            np.add(sample.pose, self.neutral, out=self._setpoint_b)
+            self._setpoint_vel[:] = sample.velocity
+            self._setpoint_acc[:] = sample.acceleration
+            done = sample.done
+        else:
+            done = True
+        mode = m.mode
+        if done and mode == Mode.ENGAGING and self._arrived(self._zero6, pose_b):
+            self._transition(m.reached_neutral(now), now)
+        elif done and mode == Mode.PARKING:
+            park = np.zeros(6)
+            park[2] = self.config.park.heave
+            if self._arrived(park, pose_b):
+                self._transition(m.reached_park(now), now)
+        elif done and mode == Mode.HOLDING:
+            self._transition(m.stopped(now), now)
+
+    def _new_target(self, cmd: _Command, now: float) -> None:
+        target_b = cmd.pose + self.neutral
+        result = clamp_pose(self.geometry, self.workspace, self._setpoint_b, target_b)
+        if result.clamped and not self._last_clamped:
+            self.events.append(
+                (
+                    "clamp",
+                    "command outside the workspace: "
+                    + "; ".join(v.describe() for v in result.violations[:3]),
+                    {"pose": cmd.pose.tolist(), "executed": (result.pose - self.neutral).tolist()},
+                )
+            )
+        self._last_clamped = result.clamped
+        target_rel = result.pose - self.neutral
+        velocity = cmd.velocity if cmd.has_velocity and not result.clamped else None
+        if self.use_trajectory:
+            self.trajectory.set_target(target_rel, velocity)
+        else:  # raw setpoints, as the thesis did
+            self._setpoint_b[:] = result.pose
+            self._setpoint_vel[:] = velocity if velocity is not None else 0.0
+            self._setpoint_acc[:] = 0.0
+
+    def _setpoint_kinematics(self) -> None:
+        """IK of the setpoint (eq. 2.5), l̇_d (eq. 2.26) and the forces it needs (eq. 4.78)."""
+        st = self.state
+        p = self._setpoint_b
+        legs = leg_state(self.geometry, p)
+        J = jacobian_from_legs(legs)
+        rates, acc = self._setpoint_vel, self._setpoint_acc
+        B = euler_rate_matrix(p[3], p[4], p[5])
+        twist = np.concatenate([rates[:3], B @ rates[3:]])
+        accel = np.concatenate(
+            [
+                acc[:3],
+                B @ acc[3:]
+                + euler_rate_matrix_dot(p[3], p[4], p[5], rates[4], rates[5]) @ rates[3:],
+            ]
+        )
+        self._l_dot_d = J @ twist
+        st.length_setpoints[:] = legs.lengths
+        np.subtract(p, self.neutral, out=st.setpoint)
+        if self.force_feedforward:
+            st.force_setpoints[:] = inverse_dynamics(
+                self.body,
+                self.geometry,
+                p,
+                twist,
+                accel,
+                viscous_damping=self.valve.viscous_damping,
+            )
+        else:
+            st.force_setpoints[:] = inverse_dynamics(
+                self.body, self.geometry, p, self._zero6, self._zero6
+            )
+        # load mass per actuator: its moving mass plus the platform reflected through J
+        try:
+            Jinv = np.linalg.inv(J)
+            reflected = np.einsum("ji,jk,ki->i", Jinv, mass_matrix(self.body, legs.rotation), Jinv)
+            self.law.schedule(self.body.moving_mass + np.maximum(reflected, 0.0))
+        except np.linalg.LinAlgError:
+            pass

@@ -1,0 +1,296 @@
+"""``motiond run``: the daemon (SPEC §4, §5, §7): driver, controller, loop and Zenoh bridge.
+
+The loop thread runs :class:`~motiond.controller.Controller` on absolute deadlines; the
+Zenoh bridge runs on its own threads and meets the loop only through non-blocking hand-offs
+(the inbox's latest command and request deque, the latest state snapshot, the event deque).
+A side thread logs events and keeps the TTY status line, so the loop never waits on the
+network or on logging. SIGINT/SIGTERM park the platform, then the daemon exits 0.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from types import FrameType
+from typing import Any
+
+import structlog
+
+from drivers import FaultInjector, open_driver
+from motiond.config import Config, config_to_mapping
+from motiond.controller import Controller
+from motiond.demos import Demo, demo_named
+from motiond.loop import LoopStats, RealtimeOptions, RealtimeSetup, run_fixed_rate
+from motiond.protocol import Event, StateSnapshot
+from safety.modes import Mode
+
+#: longest a shutdown park may take before the daemon gives up and drops isolation (s)
+SHUTDOWN_PARK_TIMEOUT = 120.0
+
+
+@dataclass(slots=True)
+class RunOptions:
+    """Command-line options of ``motiond run``."""
+
+    listen: str | None = None
+    duration: float | None = None
+    demo: str | None = None
+    status_line: bool = True
+
+
+def configure_logging(tty: bool) -> Any:
+    """structlog: readable console lines on a TTY, JSON lines otherwise (journald)."""
+    processors: list[Any] = [
+        structlog.processors.add_log_level,
+        structlog.processors.TimeStamper(fmt="iso"),
+    ]
+    renderer: Any = structlog.dev.ConsoleRenderer() if tty else structlog.processors.JSONRenderer()
+    structlog.configure(
+        processors=[*processors, renderer],
+        wrapper_class=structlog.make_filtering_bound_logger(20),
+        logger_factory=structlog.PrintLoggerFactory(sys.stderr),
+        cache_logger_on_first_use=True,
+    )
+    return structlog.get_logger("motiond")
+
+
+class _Notifier:
+    """systemd notifications (READY, WATCHDOG, STOPPING); silent outside systemd."""
+
+    def __init__(self) -> None:
+        try:
+            import sdnotify
+
+            self._n: Any = sdnotify.SystemdNotifier()
+        except ImportError:  # pragma: no cover - declared dependency
+            self._n = None
+        usec = os.environ.get("WATCHDOG_USEC")
+        self.watchdog_interval = int(usec) / 2e6 if usec and usec.isdigit() else math.inf
+
+    def notify(self, state: str) -> None:
+        if self._n is not None:
+            self._n.notify(state)
+
+
+class Daemon:
+    """Everything ``motiond run`` wires together."""
+
+    def __init__(self, config: Config, options: RunOptions) -> None:
+        self.config = config
+        self.options = options
+        self.log = configure_logging(sys.stderr.isatty())
+        self.controller = Controller(config)
+        self.driver = open_driver(config.driver.name, config, **config.driver.options)
+        self.stats = LoopStats(size=max(int(config.loop.rate_hz * 10), 1000))
+        self.demo: Demo | None = demo_named(options.demo, config) if options.demo else None
+        self.notifier = _Notifier()
+        self._stop_requested = threading.Event()
+        self._side_events: collections.deque[Event] = collections.deque(maxlen=10_000)
+        self._latest_state: StateSnapshot | None = None
+        self._last_command: object | None = None
+        self._state_every = max(round(config.loop.rate_hz / config.zenoh.state_rate_hz), 1)
+        self._cycle = 0
+        self._seq = 0
+        self._start = 0.0
+        self._wall_offset = 0.0
+        self._deadline: float | None = None
+        self._shutdown_started: float | None = None
+        self._last_watchdog = 0.0
+
+    # --- signal handling -----------------------------------------------------------------
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        del frame
+        self._stop_requested.set()
+
+    # --- the cycle -----------------------------------------------------------------------
+
+    def _snapshot(self, now: float) -> StateSnapshot:
+        st = self.controller.state
+        self._seq += 1
+        return StateSnapshot(
+            t=now - self._start,
+            stamp=now + self._wall_offset,
+            seq=self._seq,
+            mode=self.controller.mode.value,
+            pose=st.pose.copy(),
+            setpoint=st.setpoint.copy(),
+            twist=st.twist.copy(),
+            lengths=st.lengths.copy(),
+            length_setpoints=st.length_setpoints.copy(),
+            pressure_diff=st.pressure_diff.copy(),
+            spool_command=st.spool_command.copy(),
+            spool_feedback=st.spool_feedback.copy(),
+            supply_pressure=st.supply_pressure,
+            fluid_temperature_c=st.fluid_temperature_c,
+            isolation=st.isolation,
+            trips=sorted(self.controller.modes.latched),
+            fk_iterations=st.fk_iterations,
+            fk_residual=st.fk_residual,
+            condition=st.condition,
+            loop=self._loop_summary,
+        )
+
+    def _cycle_once(self, now: float, overran: bool, bridge: Any) -> float | None:
+        ctl = self.controller
+        t0 = time.monotonic()
+        inputs = self.driver.read()
+        io_time = time.monotonic() - t0
+        inbox = bridge.inbox if bridge is not None else None
+        if inbox is not None:
+            cmd = inbox.latest_pose()
+            if cmd is not None and cmd is not self._last_command:
+                self._last_command = cmd
+                ctl.command(cmd.pose, cmd.velocity, cmd.received)
+            request = inbox.pop_request()
+            if request is not None:
+                request.reply(self._serve(request.kind, request.payload, now))
+            if (
+                ctl.client is not None
+                and self._cycle % 10 == 0
+                and not inbox.client_alive(ctl.client)
+            ):
+                ctl.client_lost(now)
+        if self.demo is not None:
+            self.demo.tick(ctl, now - self._start, now)
+        if self._stop_requested.is_set() and self._shutdown_started is None:
+            self._shutdown_started = now
+            ctl.request("park", {}, now)
+        outputs = ctl.cycle(inputs, now, overran)
+        t1 = time.monotonic()
+        self.driver.write(outputs)
+        io_time += time.monotonic() - t1
+        for kind, reason, values in ctl.events:
+            event = Event(t=now - self._start, kind=kind, reason=reason, values=values)
+            self._side_events.append(event)
+            if bridge is not None:
+                bridge.offer_event(event)
+        ctl.events.clear()
+        self._cycle += 1
+        if self._cycle % self._state_every == 0:
+            snap = self._snapshot(now)
+            self._latest_state = snap
+            if bridge is not None:
+                bridge.offer_state(snap)
+        if now - self._last_watchdog >= self.notifier.watchdog_interval:
+            self._last_watchdog = now
+            self.notifier.notify("WATCHDOG=1")
+        return None if self._finished(now) else io_time
+
+    def _serve(self, kind: str, payload: dict[str, Any], now: float) -> dict[str, Any]:
+        if kind in ("sim_fault", "sim_clear"):
+            if not isinstance(self.driver, FaultInjector):
+                return {"ok": False, "error": f"driver {self.driver.name!r} cannot inject faults"}
+            try:
+                if kind == "sim_clear":
+                    self.driver.clear_faults()
+                    return {"ok": True}
+                name = payload.get("fault")
+                params = {k: v for k, v in payload.items() if k != "fault"}
+                return {"ok": True, "injected": self.driver.inject_fault(str(name), params)}
+            except ValueError as exc:
+                return {"ok": False, "error": str(exc)}
+        return self.controller.request(kind, payload, now)
+
+    def _finished(self, now: float) -> bool:
+        mode = self.controller.mode
+        if self._shutdown_started is not None:
+            at_rest = mode in (Mode.SAFE, Mode.FAULT)
+            return at_rest or now - self._shutdown_started > SHUTDOWN_PARK_TIMEOUT
+        if self._deadline is not None and now >= self._deadline:
+            self._stop_requested.set()
+        return bool(self.demo is not None and self.demo.finished and mode in (Mode.SAFE, Mode.FAULT))
+
+    # --- the side thread -----------------------------------------------------------------
+
+    def _side(self, done: threading.Event) -> None:
+        tty = self.options.status_line and sys.stdout.isatty()
+        last_status = 0.0
+        while not done.wait(0.05):
+            while self._side_events:
+                ev = self._side_events.popleft()
+                self.log.info(ev.kind, reason=ev.reason, t=round(ev.t, 4), **ev.values)
+            snap = self._latest_state
+            now = time.monotonic()
+            if tty and snap is not None and now - last_status > 0.2:
+                last_status = now
+                p = snap.pose
+                loop = snap.loop
+                sys.stdout.write(
+                    f"\r{snap.mode:9s} x {p[0]:+.3f} y {p[1]:+.3f} z {p[2]:+.3f} m "
+                    f"r {math.degrees(p[3]):+6.2f} p {math.degrees(p[4]):+6.2f} "
+                    f"y {math.degrees(p[5]):+6.2f} deg | err p99 "
+                    f"{loop.get('period_error_p99_s', 0) * 1e6:5.0f} us compute p50 "
+                    f"{loop.get('compute_p50_s', 0) * 1e6:4.0f} us overruns {loop.get('overruns', 0)}  "
+                )
+                sys.stdout.flush()
+        if tty:
+            sys.stdout.write("\n")
+
+    # --- run -------------------------------------------------------------------------------
+
+    def run(self) -> int:
+        from motiond.bridge import Bridge
+
+        cfg = self.config
+        period = 1.0 / cfg.loop.rate_hz
+        self._loop_summary: dict[str, Any] = self.stats.summary(cfg.loop.rate_hz)
+        previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        done = threading.Event()
+        side = threading.Thread(target=self._side, args=(done,), name="motiond-side", daemon=True)
+        try:
+            with Bridge(
+                cfg,
+                listen=self.options.listen,
+                sim_faults=isinstance(self.driver, FaultInjector),
+                config_mapping=config_to_mapping(cfg),
+            ) as bridge:
+                side.start()
+                self._start = time.monotonic()
+                self._wall_offset = time.time() - self._start
+                if self.options.duration is not None:
+                    self._deadline = self._start + self.options.duration
+                self.log.info(
+                    "started",
+                    mode=self.controller.mode.value,
+                    driver=self.driver.describe(),
+                    listen=self.options.listen or cfg.zenoh.listen,
+                    rate_hz=cfg.loop.rate_hz,
+                )
+                self.notifier.notify("READY=1")
+                with RealtimeSetup(self._realtime_options()) as rt:
+                    for warning in rt.warnings:
+                        self.log.warning("realtime", reason=warning)
+
+                    def cycle(now: float, overran: bool) -> float | None:
+                        if self._cycle % int(cfg.loop.rate_hz) == 0:
+                            self._loop_summary = self.stats.summary(cfg.loop.rate_hz)
+                        return self._cycle_once(now, overran, bridge)
+
+                    run_fixed_rate(cycle, period, self.stats)
+                self.notifier.notify("STOPPING=1")
+        finally:
+            done.set()
+            if side.is_alive():
+                side.join(timeout=2.0)
+            self.driver.close()
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+        summary = self.stats.summary(cfg.loop.rate_hz)
+        self.log.info("stopped", mode=self.controller.mode.value, **summary)
+        return 0
+
+    def _realtime_options(self) -> RealtimeOptions:
+        lp = self.config.loop
+        return RealtimeOptions(
+            fifo_priority=lp.fifo_priority,
+            cpu_affinity=(lp.cpu,) if lp.cpu >= 0 else (),
+            lock_memory=lp.lock_memory,
+            cpu_dma_latency=lp.cpu_dma_latency,
+        )

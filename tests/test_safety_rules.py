@@ -1,0 +1,213 @@
+"""The in-loop safety rules (SPEC §7) and the mode machine, without hardware or clocks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from safety.modes import Mode, ModeMachine
+from safety.rules import InputMonitor, Reaction, SafetyLimits, Trip
+
+LIM = SafetyLimits()
+NEUTRAL = np.full(6, 2.6022)
+FRESH = np.ones(6, dtype=bool)
+DT = 0.001
+
+
+def _names(trips: list[Trip]) -> set[str]:
+    return {t.name for t in trips}
+
+
+def test_healthy_inputs_raise_nothing() -> None:
+    mon = InputMonitor(LIM)
+    for _ in range(5):
+        assert mon.check_transducers(NEUTRAL, FRESH, DT, []) == []
+    assert mon.check_supply(2000 * 6894.757) == []
+    off = np.zeros(6, dtype=bool)
+    assert mon.check_switches(np.zeros(2, dtype=bool), off, False, False, False, False, False) == []
+    assert mon.check_motion(True, 1e-12, 7.3) == []
+
+
+@pytest.mark.parametrize(
+    ("lengths", "name", "actuator"),
+    [
+        (np.r_[NEUTRAL[:2], 1.70, NEUTRAL[3:]], "transducer_range", 3),
+        (np.r_[NEUTRAL[:5], 3.20], "transducer_range", 6),
+        (np.r_[np.nan, NEUTRAL[1:]], "transducer_range", 1),
+    ],
+)
+def test_transducer_out_of_range_isolates(lengths: np.ndarray, name: str, actuator: int) -> None:
+    trips = InputMonitor(LIM).check_transducers(lengths, FRESH, DT, [])
+    trip = next(t for t in trips if t.name == name)
+    assert trip.reaction == Reaction.ISOLATE
+    assert trip.values["actuators"] == [actuator]
+
+
+def test_transducer_within_margin_is_accepted() -> None:
+    mon = InputMonitor(LIM)
+    lengths = np.r_[LIM.length_min - 0.009, NEUTRAL[1:]]
+    assert mon.check_transducers(lengths, FRESH, DT, []) == []
+
+
+def test_transducer_rate_and_staleness() -> None:
+    mon = InputMonitor(LIM)
+    mon.check_transducers(NEUTRAL, FRESH, DT, [])
+    jump = NEUTRAL.copy()
+    jump[4] += 0.003  # 3 mm in 1 ms = 3 m/s > 2 m/s
+    trips = mon.check_transducers(jump, FRESH, DT, [])
+    assert _names(trips) == {"transducer_rate"}
+    assert trips[0].values["actuators"] == [5]
+    mon = InputMonitor(LIM)
+    stale = FRESH.copy()
+    stale[1] = False
+    for cycle in range(1, 4):
+        trips = mon.check_transducers(NEUTRAL, stale, DT, [])
+        assert ("transducer_stale" in _names(trips)) == (cycle >= LIM.transducer_stale_cycles)
+    assert next(t for t in trips if t.name == "transducer_stale").values["actuators"] == [2]
+
+
+def test_bad_frame_is_a_fault_not_a_value() -> None:
+    trips = InputMonitor(LIM).check_transducers(NEUTRAL, FRESH, DT, ["lengths: counter 5 repeated"])
+    assert _names(trips) == {"bad_frame"}
+    assert trips[0].reaction == Reaction.ISOLATE
+
+
+def test_spool_disagreement_needs_its_duration() -> None:
+    mon = InputMonitor(LIM)
+    cmd, fb = np.zeros(6), np.zeros(6)
+    fb[2] = 0.2  # 20 % of stroke off
+    t = 0.0
+    first = None
+    while t < 0.05:
+        trips = mon.check_spools(cmd, fb, t, active=True)
+        if trips and first is None:
+            first = t
+        t += DT
+    assert first is not None
+    assert first == pytest.approx(LIM.spool_tolerance_time, abs=1.5 * DT)
+    assert trips[0].values["actuators"] == [3]
+    # not while the valves are off, and a short glitch does not count
+    mon = InputMonitor(LIM)
+    assert mon.check_spools(cmd, fb, 0.0, active=False) == []
+    assert mon.check_spools(cmd, fb, 0.0, active=True) == []
+    assert mon.check_spools(cmd, np.zeros(6), 0.015, active=True) == []
+    assert mon.check_spools(cmd, fb, 0.030, active=True) == []
+
+
+def test_switch_reactions() -> None:
+    mon = InputMonitor(LIM)
+    off = np.zeros(6, dtype=bool)
+    chicken = np.array([False, True])
+    trips = mon.check_switches(chicken, off, False, False, False, False, False)
+    assert [(t.name, t.reaction) for t in trips] == [("chicken_switch", Reaction.ISOLATE)]
+    assert trips[0].values["switches"] == [2]
+    limit = off.copy()
+    limit[5] = True
+    trips = mon.check_switches(np.zeros(2, dtype=bool), limit, True, True, False, True, True)
+    reactions = {t.name: t.reaction for t in trips}
+    assert reactions == {
+        "actuator_limit": Reaction.ISOLATE,
+        "platform_limit": Reaction.ISOLATE,
+        "pressure_filter": Reaction.WARNING,
+        "fluid_temperature": Reaction.PARK_SHUTDOWN,
+        "fluid_level": Reaction.PARK_SHUTDOWN,
+    }
+
+
+def test_supply_pressure_band() -> None:
+    mon = InputMonitor(LIM)
+    assert _names(mon.check_supply(1500 * 6894.757)) == {"supply_pressure_low"}
+    assert mon.check_supply(1500 * 6894.757)[0].reaction == Reaction.PARK
+    assert _names(mon.check_supply(2700 * 6894.757)) == {"supply_pressure_high"}
+    assert mon.check_supply(float("nan"))[0].reaction == Reaction.ISOLATE
+
+
+def test_motion_and_overruns() -> None:
+    mon = InputMonitor(LIM)
+    assert _names(mon.check_motion(False, 1e-3, 7.0)) == {"fk_failure"}
+    assert _names(mon.check_motion(True, 0.0, 61.0)) == {"singularity"}
+    trips: list[Trip] = []
+    for cycle in range(100):
+        trips = mon.check_overruns(cycle, overran=cycle % 10 == 0)
+    assert _names(trips) == {"loop_overruns"}
+    assert InputMonitor(LIM).check_overruns(0, overran=True) == []
+
+
+# --- modes -------------------------------------------------------------------------------
+
+
+def test_normal_cycle_of_modes() -> None:
+    m = ModeMachine()
+    assert m.mode == Mode.SAFE and not m.isolation
+    change, error = m.engage(0.0, [])
+    assert error is None and change is not None and m.mode == Mode.ENGAGING and m.isolation
+    m.reached_neutral(1.0)
+    assert m.mode == Mode.ENGAGED
+    m.command_stale(2.0, "stale")
+    assert m.mode == Mode.HOLDING
+    change, _ = m.engage(2.5, [])
+    assert m.mode == Mode.ENGAGED  # engage resumes from holding
+    m.park(3.0)
+    assert m.mode == Mode.PARKING
+    m.reached_park(9.0)
+    assert m.mode == Mode.SAFE and not m.latched
+
+
+def test_isolate_trip_latches_fault_at_once_in_any_mode() -> None:
+    trip = Trip("chicken_switch", Reaction.ISOLATE, "chicken switch [1] pressed")
+    for setup in ("safe", "engaged"):
+        m = ModeMachine()
+        if setup == "engaged":
+            m.engage(0.0, [])
+            m.reached_neutral(0.5)
+        change, new = m.trip(1.0, [trip])
+        assert m.mode == Mode.FAULT and not m.isolation
+        assert [t.name for t in new] == ["chicken_switch"]
+        # reset refused while the switch is still pressed, accepted once released
+        _, error = m.reset(2.0, [trip])
+        assert error is not None and "chicken switch" in error and m.mode == Mode.FAULT
+        change, error = m.reset(3.0, [])
+        assert error is None and m.mode == Mode.SAFE
+
+
+def test_park_trip_parks_then_latches_fault() -> None:
+    m = ModeMachine()
+    m.engage(0.0, [])
+    m.reached_neutral(1.0)
+    low = Trip("supply_pressure_low", Reaction.PARK, "supply low")
+    m.trip(2.0, [low])
+    assert m.mode == Mode.PARKING and m.isolation
+    assert m.engage(2.1, [])[1] is not None  # cannot engage out of a trip's park
+    m.reached_park(8.0)
+    assert m.mode == Mode.FAULT and "supply_pressure_low" in m.latched
+
+
+def test_stop_park_trip_stops_then_parks() -> None:
+    m = ModeMachine()
+    m.engage(0.0, [])
+    m.reached_neutral(1.0)
+    m.trip(2.0, [Trip("singularity", Reaction.STOP_PARK, "cond 61")])
+    assert m.mode == Mode.HOLDING
+    m.stopped(2.2)
+    assert m.mode == Mode.PARKING
+    m.reached_park(5.0)
+    assert m.mode == Mode.FAULT
+
+
+def test_park_conditions_in_safe_block_engage_instead_of_latching() -> None:
+    m = ModeMachine()
+    low = Trip("supply_pressure_low", Reaction.PARK, "supply pressure 0.00 MPa below 11.03 MPa")
+    change, new = m.trip(0.0, [low])
+    assert change is None and new == [] and m.mode == Mode.SAFE
+    _, error = m.engage(0.1, [low])
+    assert error is not None and "supply pressure" in error and m.mode == Mode.SAFE
+
+
+def test_shutdown_request_from_fluid_trip() -> None:
+    m = ModeMachine()
+    m.engage(0.0, [])
+    m.reached_neutral(1.0)
+    m.trip(2.0, [Trip("fluid_level", Reaction.PARK_SHUTDOWN, "fluid level low")])
+    assert m.mode == Mode.PARKING and m.shutdown_requested
+    m.reached_park(7.0)
+    assert m.mode == Mode.FAULT
