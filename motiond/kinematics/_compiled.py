@@ -67,7 +67,10 @@ def _pose_jacobian(base: Array, plat: Array, x: Array, R: Array, Jx: Array) -> N
         a0 = r0 + x[0] - base[i, 0]
         a1 = r1 + x[1] - base[i, 1]
         a2 = r2 + x[2] - base[i, 2]
-        inv = 1.0 / math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        length = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        # a zero-length leg (degenerate guess) has no direction: a zero row, so the damped step
+        # takes over instead of a ZeroDivisionError (numba raises it like Python)
+        inv = 1.0 / length if length > 0.0 else 0.0
         n0, n1, n2 = a0 * inv, a1 * inv, a2 * inv
         c0 = r1 * n2 - r2 * n1
         c1 = r2 * n0 - r0 * n2
@@ -149,6 +152,8 @@ def fk_newton(
         worst = 0.0
         for i in range(6):
             worst = max(worst, abs(g[i]))
+        if math.isnan(cost):
+            worst = cost  # max() skips NaN: a NaN leg error must not read as converged
         if worst <= tolerance:
             break
         _pose_jacobian(base, plat, x, R, Jx)
@@ -184,6 +189,8 @@ def fk_newton(
     worst = 0.0
     for i in range(6):
         worst = max(worst, abs(g[i]))
+    if math.isnan(cost):
+        worst = cost
     return iterations, worst
 
 
