@@ -72,6 +72,7 @@ envelope:                         # Table 1.2, per axis, neutral-relative
 limits:
   condition_clamp: 30.0           # cond(J): commands clamped here (neutral is ~7.3)
   condition_trip: 60.0            # cond(J): trip
+  stroke_margin_mm: 30.0          # commands stay this far from each stroke end (cushions 25 mm, limit switches 5 mm)
   transducer_margin_mm: 10.0      # plausible lengths: limits +/- this
   transducer_rate_max: 2.0        # m/s
   transducer_stale_cycles: 3
@@ -82,6 +83,8 @@ limits:
   command_stale_time: 0.100       # s without a command while engaged -> holding
   holding_time: 2.0               # s holding -> parking
   heartbeat_timeout: 0.010        # s, controller -> watchdog (10 ms on the simulator PC)
+  overrun_limit: 20               # loop overruns within overrun_window cycles that stop, then park
+  overrun_window: 1000            # cycles (the development VM stalls for 1-50 ms at times)
 
 park:                             # boarding pose: level, below neutral
   heave: -0.5                     # m from neutral

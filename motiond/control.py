@@ -10,50 +10,192 @@
     x   = h^-1(Q; P_c, P_s)                           orifice inverse (eq. 4.90) at the
                                                       measured load pressure
 
-P_d = (f_d + P_s a)/A (eq. 3.63) with f_d from the inverse dynamics (eq. 4.78 plus the moving
-mass and B l̇_d) when force feed-forward is on, the static load otherwise. The loop gain is
-scheduled per actuator: K_v = margin · 2 ξ_h ω_h (1 + K_c B/A²) (the Routh-Hurwitz bound of
-eq. 4.109 in velocity terms, K_v = Kp K_q / A), with ω_h and ξ_h of eq. 4.104 at the actuator's
-length and load mass M_i = m_a + (J^-T D J^-1)_ii, the platform's inertia reflected through J.
-G is chosen so that ξ_h reaches ``target_damping`` (pressure feedback acts as extra leakage
-K_c + G). Each term is switchable in config. Units SI, arrays in actuator order 1-6.
+P_d = (f_d + P_s a)/A (eq. 3.63), f_d the force the motion needs (eq. 4.78 with the moving
+mass and B l̇_d: the caller's force feed-forward, or the static load). The loop gain is
+scheduled per actuator: K_v = margin · 2 ξ_h ω_h (1 + (K_c + G) B/A²), the Routh-Hurwitz bound
+of eq. 4.109 in velocity terms (K_v = Kp K_q / A), with ω_h and ξ_h of eq. 4.104 at the
+actuator's length and load mass M_i (:meth:`ValveLaw.schedule`). G is chosen so that ξ_h
+reaches ``target_damping``: pressure feedback acts as extra leakage K_c + G. Each term is
+switchable. Units SI, arrays in actuator order 1-6.
+
+The law is one scalar kernel, valid Python as written and compiled with numba; the tests
+check it against the vectorised relations of :mod:`motiond.hydraulics`.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
-from motiond.hydraulics import ValveCylinder
+from motiond._jit import compile_kernel
+from motiond.hydraulics import MIN_DROP, ValveCylinder
 
 Array = NDArray[np.float64]
 
+# parameter vector layout of the kernel
+(
+    P_COEF,
+    P_U,
+    P_STROKE,
+    P_A,
+    P_AN,
+    P_BETA,
+    P_LMIN,
+    P_VDEAD,
+    P_B,
+    P_PT,
+    P_KP,
+    P_MARGIN,
+    P_KVMAX,
+    P_XI,
+) = range(14)
+# flag vector layout
+F_FULL, F_VFF, F_QFF, F_LPC, F_PFB = range(5)
+
+
+def _flow_gain(x: float, Pc: float, Ps: float, Pt: float, coef: float, U: float) -> float:
+    """K_q (eq. 4.101, roots restored), m^2/s."""
+    rs = math.sqrt(max(Ps - Pc, 0.0))
+    rt = math.sqrt(max(Pc - Pt, 0.0))
+    if x > U:
+        return coef * rs
+    if x < -U:
+        return coef * rt
+    return coef * (rs + rt)
+
+
+def _flow_pressure_coefficient(
+    x: float, Pc: float, Ps: float, Pt: float, coef: float, U: float
+) -> float:
+    """K_c (eq. 4.102), m^3/(s Pa)."""
+    ds = max(Ps - Pc, MIN_DROP)
+    dt = max(Pc - Pt, MIN_DROP)
+    return coef * (
+        max(U + x, 0.0) / (2.0 * math.sqrt(ds)) + max(U - x, 0.0) / (2.0 * math.sqrt(dt))
+    )
+
+
+def _spool_for_flow(Q: float, Pc: float, Ps: float, Pt: float, coef: float, U: float) -> float:
+    """Inverse of eq. 4.90: the spool position (m) that passes Q at blind-end pressure Pc."""
+    rs = math.sqrt(max(Ps - Pc, MIN_DROP))
+    rt = math.sqrt(max(Pc - Pt, MIN_DROP))
+    h = Q / coef
+    if h >= 2.0 * U * rs:
+        return h / rs - U
+    if h <= -2.0 * U * rt:
+        return U + h / rt
+    return (h - U * (rs - rt)) / (rs + rt)
+
+
+def valve_law_kernel(
+    p: Array,
+    flags: NDArray[np.int64],
+    lengths: Array,
+    length_setpoints: Array,
+    velocity_setpoints: Array,
+    force_setpoints: Array,
+    pressure_diff: Array,
+    supply_pressure: float,
+    period: float,
+    load_mass: Array,
+    memory: Array,
+    spool: Array,
+    position_gain: Array,
+    damping_gain: Array,
+    pressure_setpoint: Array,
+) -> None:
+    """One cycle of the law into ``spool`` (fraction of stroke, ±1) and the reported gains.
+
+    ``memory``: [have previous P_d (0/1), previous P_d 1-6]; ``spool`` holds last cycle's
+    command on entry (the linearisation point).
+    """
+    stroke = p[P_STROKE]
+    if flags[F_FULL] == 0:
+        for i in range(6):
+            s = p[P_KP] * (length_setpoints[i] - lengths[i]) / stroke
+            spool[i] = min(max(s, -1.0), 1.0)
+        return
+    coef, U, A, an, beta, Bv, Pt = p[P_COEF], p[P_U], p[P_A], p[P_AN], p[P_BETA], p[P_B], p[P_PT]
+    Ps = supply_pressure
+    have_last = memory[0] > 0.5 and period > 0.0
+    for i in range(6):
+        Pc = pressure_diff[i] + Ps
+        Pd = (force_setpoints[i] + Ps * an) / A
+        Plin = Pc if flags[F_LPC] != 0 else Pd
+        x_prev = spool[i] * stroke
+        Kc = _flow_pressure_coefficient(x_prev, Plin, Ps, Pt, coef, U)
+        M = load_mass[i]
+        V = A * (lengths[i] - p[P_LMIN]) + p[P_VDEAD]
+        V = max(V, p[P_VDEAD] * 0.1)
+        stiff = math.sqrt(beta * M / V)
+        xi_b = Bv / (2.0 * A) * math.sqrt(V / (beta * M))
+        G = 0.0
+        if flags[F_PFB] != 0:
+            G = max((p[P_XI] - xi_b) * 2.0 * A / stiff - Kc, 0.0)
+        xi = xi_b + (Kc + G) / (2.0 * A) * stiff
+        wh = A * math.sqrt(beta / (V * M))
+        bound = 2.0 * xi * wh * (1.0 + (Kc + G) * Bv / (A * A))
+        Kv = min(p[P_MARGIN] * bound, p[P_KVMAX])
+        velocity = Kv * (length_setpoints[i] - lengths[i])
+        if flags[F_VFF] != 0:
+            velocity += velocity_setpoints[i]
+        Q = A * velocity
+        if flags[F_QFF] != 0 and have_last:
+            Q += V / beta * (Pd - memory[1 + i]) / period
+        Q -= G * (Pc - Pd)
+        if flags[F_LPC] != 0:
+            x = _spool_for_flow(Q, Pc, Ps, Pt, coef, U)
+        else:
+            x = Q / max(_flow_gain(x_prev, Plin, Ps, Pt, coef, U), 1e-9)
+        spool[i] = min(max(x / stroke, -1.0), 1.0)
+        position_gain[i] = Kv
+        damping_gain[i] = G
+        pressure_setpoint[i] = Pd
+        memory[1 + i] = Pd
+    memory[0] = 1.0
+
+
+_KERNEL: Callable[..., Any] | None = None
+_TRIED = False
+
+
+def load_kernel() -> Callable[..., Any]:
+    """The compiled :func:`valve_law_kernel`, or the plain-Python one without numba."""
+    global _KERNEL, _TRIED
+    if not _TRIED:
+        _TRIED = True
+        _KERNEL = compile_kernel(
+            globals(),
+            ("_flow_gain", "_flow_pressure_coefficient", "_spool_for_flow"),
+            "valve_law_kernel",
+        )
+    return _KERNEL if _KERNEL is not None else valve_law_kernel
+
 
 class ValveLaw:
-    """Computes spool commands (fraction of stroke, -1..1) from setpoints and measurements.
+    """Spool commands (fraction of stroke, -1..1) from setpoints and measurements.
 
-    Holds preallocated work arrays and the previous desired pressure (for Ṗ_d); ``reset()``
-    when the setpoint stream restarts.
+    ``position_gain`` (K_v, 1/s), ``damping_gain`` (G, m^3/(s Pa)), ``pressure_setpoint``
+    (P_d, Pa) and ``load_mass`` (M_i, kg) are kept for inspection. ``reset()`` when the
+    setpoint stream restarts (no Ṗ_d on the next cycle).
     """
 
     __slots__ = (
-        "_have_last",
-        "_last_pressure_setpoint",
+        "_flags",
+        "_kernel",
+        "_memory",
+        "_params",
         "damping_gain",
-        "flow_feedforward",
-        "gain_margin",
         "law",
         "load_mass",
-        "load_pressure_compensation",
         "position_gain",
-        "position_gain_max",
-        "pressure_feedback",
         "pressure_setpoint",
-        "proportional_gain",
         "spool",
-        "target_damping",
         "valve",
-        "velocity_feedforward",
     )
 
     def __init__(
@@ -68,33 +210,52 @@ class ValveLaw:
         flow_feedforward: bool = True,
         load_pressure_compensation: bool = True,
         pressure_feedback: bool = True,
+        tank_pressure: float = 0.0,
+        compiled: bool = True,
     ) -> None:
         if law not in ("full", "thesis"):
             raise ValueError(f"control.law: expected 'full' or 'thesis', got {law!r}")
         self.valve = valve
         self.law = law
-        self.proportional_gain = proportional_gain
-        self.gain_margin = gain_margin
-        self.position_gain_max = position_gain_max
-        self.target_damping = target_damping
-        self.velocity_feedforward = velocity_feedforward
-        self.flow_feedforward = flow_feedforward
-        self.load_pressure_compensation = load_pressure_compensation
-        self.pressure_feedback = pressure_feedback
+        params = np.zeros(14)
+        params[P_COEF] = valve.orifice_coefficient
+        params[P_U] = valve.underlap
+        params[P_STROKE] = valve.spool_stroke
+        params[P_A] = valve.piston_area
+        params[P_AN] = valve.annulus_area
+        params[P_BETA] = valve.bulk_modulus
+        params[P_LMIN] = valve.length_min
+        params[P_VDEAD] = valve.dead_volume
+        params[P_B] = valve.viscous_damping
+        params[P_PT] = tank_pressure
+        params[P_KP] = proportional_gain
+        params[P_MARGIN] = gain_margin
+        params[P_KVMAX] = position_gain_max
+        params[P_XI] = target_damping
+        self._params = params
+        flags = (
+            law == "full",
+            velocity_feedforward,
+            flow_feedforward,
+            load_pressure_compensation,
+            pressure_feedback,
+        )
+        self._flags = np.array(flags, dtype=np.int64)
+        self._memory = np.zeros(7)
+        self._kernel = load_kernel() if compiled else valve_law_kernel
         self.spool = np.zeros(6)
-        self.position_gain = np.zeros(6)  # K_v, 1/s (reported)
-        self.damping_gain = np.zeros(6)  # G, m^3/(s Pa) (reported)
-        self.load_mass = np.full(6, 50.0)  # M_i, kg
+        self.position_gain = np.zeros(6)
+        self.damping_gain = np.zeros(6)
         self.pressure_setpoint = np.zeros(6)
-        self._last_pressure_setpoint = np.zeros(6)
-        self._have_last = False
+        self.load_mass = np.full(6, 50.0)
 
     def reset(self) -> None:
-        """Forget the previous pressure setpoint (no Ṗ_d on the next cycle)."""
-        self._have_last = False
+        """Forget the previous pressure setpoint and spool command."""
+        self._memory[0] = 0.0
+        self.spool[:] = 0.0
 
     def schedule(self, load_mass: Array) -> None:
-        """Set the load mass per actuator (kg) the gains are scheduled on."""
+        """The load mass per actuator (kg) the gains are scheduled on."""
         self.load_mass[:] = load_mass
 
     def command(
@@ -107,53 +268,22 @@ class ValveLaw:
         supply_pressure: float,
         period: float,
     ) -> Array:
-        """Spool commands (fraction of stroke, clipped to ±1) for one cycle.
-
-        ``force_setpoints``: f_d = P_c A - P_s a the motion needs (N). ``pressure_diff``:
-        measured P_c - P_s (Pa). ``period``: s since the last call (for Ṗ_d).
-        """
-        v = self.valve
-        error = length_setpoints - lengths
-        if self.law == "thesis":
-            np.multiply(error, self.proportional_gain / v.spool_stroke, out=self.spool)
-            np.clip(self.spool, -1.0, 1.0, out=self.spool)
-            return self.spool
-        Ps = supply_pressure
-        A = v.piston_area
-        Pc = pressure_diff + Ps
-        P_d = (force_setpoints + Ps * v.annulus_area) / A
-        # linearisation at the operating point (spool near the underlap, measured load)
-        Pc_lin = Pc if self.load_pressure_compensation else P_d
-        Kq = v.flow_gain(self.spool * v.spool_stroke, Pc_lin, Ps)
-        Kc = v.flow_pressure_coefficient(self.spool * v.spool_stroke, Pc_lin, Ps)
-        M = self.load_mass
-        V = v.volume(lengths)
-        beta = v.bulk_modulus
-        stiffness = np.sqrt(beta * M / V)
-        if self.pressure_feedback:
-            xi_b = v.viscous_damping / (2.0 * A) * np.sqrt(V / (beta * M))
-            G = np.maximum((self.target_damping - xi_b) * 2.0 * A / stiffness - Kc, 0.0)
-        else:
-            G = np.zeros(6)
-        self.damping_gain[:] = G
-        xi = v.hydraulic_damping(lengths, M, Kc + G)
-        wh = v.hydraulic_frequency(lengths, M)
-        bound = 2.0 * xi * wh * (1.0 + (Kc + G) * v.viscous_damping / A**2)
-        np.minimum(self.gain_margin * bound, self.position_gain_max, out=self.position_gain)
-        velocity = self.position_gain * error
-        if self.velocity_feedforward:
-            velocity += velocity_setpoints
-        flow = A * velocity
-        if self.flow_feedforward and self._have_last and period > 0.0:
-            flow += V / beta * (P_d - self._last_pressure_setpoint) / period
-        if self.pressure_feedback:
-            flow -= G * (Pc - P_d)
-        self._last_pressure_setpoint[:] = P_d
-        self.pressure_setpoint[:] = P_d
-        self._have_last = True
-        if self.load_pressure_compensation:
-            x = v.spool_for_flow(flow, Pc, Ps)
-        else:
-            x = flow / np.maximum(Kq, 1e-9)
-        np.clip(x / v.spool_stroke, -1.0, 1.0, out=self.spool)
+        """Spool commands for one cycle; ``pressure_diff`` = measured P_c - P_s (Pa)."""
+        self._kernel(
+            self._params,
+            self._flags,
+            lengths,
+            length_setpoints,
+            velocity_setpoints,
+            force_setpoints,
+            pressure_diff,
+            float(supply_pressure),
+            float(period),
+            self.load_mass,
+            self._memory,
+            self.spool,
+            self.position_gain,
+            self.damping_gain,
+            self.pressure_setpoint,
+        )
         return self.spool

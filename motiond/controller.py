@@ -22,10 +22,9 @@ from drivers.base import DriverInputs, DriverOutputs
 from motiond.config.schema import Config
 from motiond.control import ValveLaw
 from motiond.estimator import VelocityEstimator
-from motiond.kinematics.dynamics import inverse_dynamics, mass_matrix
+from motiond.kinematics import _setpoint
 from motiond.kinematics.forward import ForwardKinematics
-from motiond.kinematics.rotation import euler_rate_matrix, euler_rate_matrix_dot
-from motiond.kinematics.stewart import condition_number, jacobian_from_legs, leg_state
+from motiond.kinematics.stewart import condition_number, jacobian
 from motiond.kinematics.workspace import clamp_pose
 from motiond.trajectory import TrajectoryGenerator
 from safety.modes import Mode, ModeMachine, Transition
@@ -36,6 +35,8 @@ Array = NDArray[np.float64]
 #: how close to the target pose counts as arrived (m, rad) when engaging or parking
 ARRIVED_TRANSLATION = 0.002
 ARRIVED_ROTATION = math.radians(0.2)
+#: cycles between evaluations of cond(J) at the measured pose (an SVD: ~40 µs)
+CONDITION_EVERY = 10
 
 
 def safety_limits(config: Config) -> SafetyLimits:
@@ -52,6 +53,8 @@ def safety_limits(config: Config) -> SafetyLimits:
         supply_pressure_low=lim.supply_pressure_low,
         supply_pressure_high=lim.supply_pressure_high,
         condition_trip=lim.condition_trip,
+        overrun_limit=lim.overrun_limit,
+        overrun_window=lim.overrun_window,
     )
 
 
@@ -136,6 +139,20 @@ class Controller:
         self._raw_pose = np.zeros(6)
         self._last_clamped = False
         self._zero6 = np.zeros(6)
+        self._in_cycle = False
+        self._pending_entry = False
+        self._measured_b = self.neutral.copy()
+        self._base = np.ascontiguousarray(self.geometry.base_joints)
+        self._platform = np.ascontiguousarray(self.geometry.platform_joints)
+        b = self.body
+        self._body_params = np.array(
+            [b.mass, *b.inertia, b.moving_mass, b.gravity, self.valve.viscous_damping]
+        )
+        self._setpoint_kernel = _setpoint.load_kernel()
+        self._l_dot_d = np.zeros(6)
+        self._load_mass = np.zeros(6)
+        self._work = np.zeros(200)
+        self._condition = condition_number(jacobian(self.geometry, self.neutral))
 
     # --- inputs from the edges ---------------------------------------------------------
 
@@ -238,11 +255,17 @@ class Controller:
             fk_ok, residual, iterations = False, math.inf, 0
             pose_b = self.fk._last  # the last good pose
         twist = self.estimator.update(pose_b, dt)
-        legs = leg_state(self.geometry, pose_b)
-        cond = condition_number(jacobian_from_legs(legs))
+        if self._cycle % CONDITION_EVERY == 0:
+            self._condition = condition_number(jacobian(self.geometry, pose_b))
+        cond = self._condition
         trips += mon.check_motion(fk_ok, residual, cond)
         trips += mon.check_overruns(self._cycle, overran)
         self.active_trips = trips
+        self._in_cycle = True
+        self._measured_b[:] = pose_b
+        if self._pending_entry:
+            self._pending_entry = False
+            self._enter(self.modes.mode, now)
         self._apply_trips(trips, now, inputs.stamp)
 
         # setpoints (SPEC §4 steps 5-6)
@@ -281,6 +304,7 @@ class Controller:
         st.fk_iterations = iterations
         st.fk_residual = residual
         st.condition = cond
+        self._in_cycle = False
         return out
 
     # --- pieces of the cycle -------------------------------------------------------------
@@ -291,7 +315,10 @@ class Controller:
         self.events.append(
             ("mode", change.reason, {"from": change.previous.value, "to": change.mode.value})
         )
-        self._enter(change.mode, now)
+        if self._in_cycle:
+            self._enter(change.mode, now)
+        else:  # a request between cycles: set up once the next cycle has measured the pose
+            self._pending_entry = True
 
     def _apply_trips(self, trips: list[Trip], now: float, stamp: float) -> None:
         warnings = {t.name for t in trips if t.reaction == Reaction.WARNING}
@@ -318,9 +345,9 @@ class Controller:
             self._client = None
             return
         if mode == Mode.ENGAGING:
-            measured = self.state.pose
+            measured = self._measured_b - self.neutral
             traj.reset(measured)
-            self._setpoint_b[:] = measured + self.neutral
+            self._setpoint_b[:] = self._measured_b
             traj.set_limits_park(self.config.park.speed, self.config.park.acceleration)
             traj.set_target(self._zero6)
         elif mode == Mode.ENGAGED:
@@ -394,7 +421,11 @@ class Controller:
                     "clamp",
                     "command outside the workspace: "
                     + "; ".join(v.describe() for v in result.violations[:3]),
-                    {"pose": cmd.pose.tolist(), "executed": (result.pose - self.neutral).tolist()},
+                    {
+                        "pose": cmd.pose.tolist(),
+                        "executed": (result.pose - self.neutral).tolist(),
+                        "limits": sorted({v.limit for v in result.violations}),
+                    },
                 )
             )
         self._last_clamped = result.clamped
@@ -408,41 +439,23 @@ class Controller:
             self._setpoint_acc[:] = 0.0
 
     def _setpoint_kinematics(self) -> None:
-        """IK of the setpoint (eq. 2.5), l̇_d (eq. 2.26) and the forces it needs (eq. 4.78)."""
+        """IK of the setpoint (eq. 2.5), l̇_d (eq. 2.26), the forces it needs (eq. 4.78) and the
+        load mass each actuator sees (the compiled kernel of :mod:`motiond.kinematics._setpoint`)."""
         st = self.state
-        p = self._setpoint_b
-        legs = leg_state(self.geometry, p)
-        J = jacobian_from_legs(legs)
-        rates, acc = self._setpoint_vel, self._setpoint_acc
-        B = euler_rate_matrix(p[3], p[4], p[5])
-        twist = np.concatenate([rates[:3], B @ rates[3:]])
-        accel = np.concatenate(
-            [
-                acc[:3],
-                B @ acc[3:]
-                + euler_rate_matrix_dot(p[3], p[4], p[5], rates[4], rates[5]) @ rates[3:],
-            ]
+        ok = self._setpoint_kernel(
+            self._base,
+            self._platform,
+            self._setpoint_b,
+            self._setpoint_vel,
+            self._setpoint_acc,
+            self._body_params,
+            self.force_feedforward,
+            st.length_setpoints,
+            self._l_dot_d,
+            st.force_setpoints,
+            self._load_mass,
+            self._work,
         )
-        self._l_dot_d = J @ twist
-        st.length_setpoints[:] = legs.lengths
-        np.subtract(p, self.neutral, out=st.setpoint)
-        if self.force_feedforward:
-            st.force_setpoints[:] = inverse_dynamics(
-                self.body,
-                self.geometry,
-                p,
-                twist,
-                accel,
-                viscous_damping=self.valve.viscous_damping,
-            )
-        else:
-            st.force_setpoints[:] = inverse_dynamics(
-                self.body, self.geometry, p, self._zero6, self._zero6
-            )
-        # load mass per actuator: its moving mass plus the platform reflected through J
-        try:
-            Jinv = np.linalg.inv(J)
-            reflected = np.einsum("ji,jk,ki->i", Jinv, mass_matrix(self.body, legs.rotation), Jinv)
-            self.law.schedule(self.body.moving_mass + np.maximum(reflected, 0.0))
-        except np.linalg.LinAlgError:
-            pass
+        if ok:
+            self.law.schedule(self._load_mass)
+        np.subtract(self._setpoint_b, self.neutral, out=st.setpoint)

@@ -93,14 +93,28 @@ class Lockstep:
         return self.controller.request(kind, payload or {}, self.t)
 
     def run_until(
-        self, predicate: Callable[[Lockstep], bool], timeout: float, record: bool = True
+        self,
+        predicate: Callable[[Lockstep], bool],
+        timeout: float,
+        record: bool = True,
+        source: CommandSource | None = None,
+        command_period: float = 0.01,
     ) -> bool:
-        """Step until ``predicate`` holds (True) or ``timeout`` s of plant time pass (False)."""
-        end = self.t + timeout
+        """Step until ``predicate`` holds (True) or ``timeout`` s of plant time pass (False).
+
+        With ``source``, commands keep streaming every ``command_period`` meanwhile.
+        """
+        start = self.t
+        end = start + timeout
+        next_command = start
         while self.t < end:
             if predicate(self):
                 return True
-            self.step(record=record)
+            command = None
+            if source is not None and self.t >= next_command - 1e-12:
+                command = source(self.t - start)
+                next_command += command_period
+            self.step(command, record=record)
         return predicate(self)
 
     def engage(self, timeout: float = 30.0) -> bool:

@@ -9,6 +9,7 @@ counters and the previous sample; it never does I/O. Units SI.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -70,7 +71,7 @@ class SafetyLimits:
     supply_pressure_high: float = 2600 * 6894.757293168
     condition_trip: float = 60.0
     filter_reaction: Reaction = Reaction.WARNING
-    overrun_limit: int = 5  # overruns within overrun_window cycles that trip
+    overrun_limit: int = 20  # overruns within overrun_window cycles that trip
     overrun_window: int = 1000
 
 
@@ -96,7 +97,7 @@ class InputMonitor:
         self._have_last = False
         self._stale = np.zeros(6, dtype=np.int64)
         self._spool_bad_since = np.full(6, math.nan)
-        self._overruns: list[int] = []
+        self._overruns: deque[int] = deque()
 
     def reset(self) -> None:
         """Forget history (after a reset of the machine)."""
@@ -295,7 +296,7 @@ class InputMonitor:
         if overran:
             self._overruns.append(cycle)
         while self._overruns and self._overruns[0] <= cycle - lim.overrun_window:
-            self._overruns.pop(0)
+            self._overruns.popleft()
         if len(self._overruns) > lim.overrun_limit:
             return [
                 Trip(

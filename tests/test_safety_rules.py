@@ -127,9 +127,13 @@ def test_motion_and_overruns() -> None:
     assert _names(mon.check_motion(False, 1e-3, 7.0)) == {"fk_failure"}
     assert _names(mon.check_motion(True, 0.0, 61.0)) == {"singularity"}
     trips: list[Trip] = []
-    for cycle in range(100):
-        trips = mon.check_overruns(cycle, overran=cycle % 10 == 0)
+    for cycle in range(LIM.overrun_window):
+        trips = mon.check_overruns(cycle, overran=cycle % 10 == 0)  # 100 in the window
     assert _names(trips) == {"loop_overruns"}
+    mon = InputMonitor(LIM)
+    for cycle in range(5 * LIM.overrun_window):  # 1 in 100: a stalling VM, not a failing loop
+        trips = mon.check_overruns(cycle, overran=cycle % 100 == 0)
+        assert trips == []
     assert InputMonitor(LIM).check_overruns(0, overran=True) == []
 
 
@@ -160,13 +164,13 @@ def test_isolate_trip_latches_fault_at_once_in_any_mode() -> None:
         if setup == "engaged":
             m.engage(0.0, [])
             m.reached_neutral(0.5)
-        change, new = m.trip(1.0, [trip])
+        _, new = m.trip(1.0, [trip])
         assert m.mode == Mode.FAULT and not m.isolation
         assert [t.name for t in new] == ["chicken_switch"]
         # reset refused while the switch is still pressed, accepted once released
         _, error = m.reset(2.0, [trip])
         assert error is not None and "chicken switch" in error and m.mode == Mode.FAULT
-        change, error = m.reset(3.0, [])
+        _change, error = m.reset(3.0, [])
         assert error is None and m.mode == Mode.SAFE
 
 

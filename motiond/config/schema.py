@@ -15,8 +15,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from motiond.hydraulics import ValveCylinder
 from motiond.kinematics.dynamics import RigidBody
 from motiond.kinematics.stewart import Geometry, circle_joints
+from motiond.kinematics.workspace import WorkspaceLimits
 
 Array = NDArray[np.float64]
 
@@ -148,6 +150,18 @@ class ActuatorConfig:
     force_limit: float = spec(4000.0, "force", lo=0.0, lo_open=True, doc="Table 3.5")
     speed_limit: float = spec(1.5, "velocity", lo=0.0, lo_open=True, doc="Table 3.5")
     acceleration_limit: float = spec(11.0, "acceleration", lo=0.0, lo_open=True, doc="Table 3.5")
+    cushion_length: float = spec(0.025, "length", lo=0.0, doc="cushion spear at each stroke end")
+    cushion_bleed_area: float = spec(
+        1.5e-5, "area", lo=0.0, lo_open=True, doc="cushion orifice at the very end of the stroke"
+    )
+    stop_stiffness: float = spec(2.0e7, "stiffness", lo=0.0, lo_open=True, doc="hard stops")
+    stop_damping: float = spec(3.0e4, "damping", lo=0.0, doc="hard stops")
+    home_orifice_area: float = spec(
+        1.5e-6, "area", lo=0.0, doc="home valve: ~0.1 m/s extension at 2000 psi (§3.4.3)"
+    )
+    limit_switch_margin: float = spec(
+        0.005, "length", lo=0.0, doc="limit switches this far inside each stroke end"
+    )
 
     @property
     def piston_area(self) -> float:
@@ -179,6 +193,9 @@ class ValveConfig:
     natural_frequency: float = spec(100.0, "frequency", lo=0.0, lo_open=True, doc="Hz")
     damping: float = spec(0.7, None, lo=0.0, lo_open=True)
     full_stroke_time: float = spec(0.010, "time", lo=0.0, doc="rate limit: s for 0 -> full")
+    laminar_pressure: float = spec(
+        5.0e4, "pressure", lo=0.0, lo_open=True, doc="orifice law turns laminar below this drop"
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -193,6 +210,47 @@ class PowerUnitConfig:
     accumulator_precharge: float = spec(1000 * PSI, "pressure", lo=0.0, lo_open=True)
     polytropic_index: float = spec(1.4, None, lo=1.0, hi=1.7)
     relief_pressure: float = spec(2300 * PSI, "pressure", lo=0.0, lo_open=True)
+    relief_gain: float = spec(2.75e-9, None, lo=0.0, lo_open=True, doc="m^3/s per Pa above relief")
+    compensator_band: float = spec(
+        50 * PSI, "pressure", lo=0.0, lo_open=True, doc="pump flow falls from full to 0 over this"
+    )
+    line_volume: float = spec(5.0e-3, "volume", lo=0.0, lo_open=True, doc="lines and rod ends")
+    reservoir_fluid: float = spec(80 * GALLON, "volume", lo=0.0, doc="initial fluid in the tank")
+    level_switch_volume: float = spec(60 * GALLON, "volume", lo=0.0, doc="level switch below")
+    initial_temperature_c: float = spec(35.0, None, lo=-20.0, hi=120.0)
+    temperature_switch_c: float = spec(60.0, None, lo=0.0, hi=120.0)
+    cooler_on_c: float = spec(45.0, None, lo=0.0, hi=120.0, doc="heat exchanger opens above")
+    cooling_water_c: float = spec(15.0, None, lo=0.0, hi=60.0)
+    cooler_conductance: float = spec(500.0, None, lo=0.0, doc="W/K when the cooler is open")
+    heat_capacity: float = spec(5.5e5, None, lo=0.0, lo_open=True, doc="J/K, oil and tank")
+    idle_heat: float = spec(1500.0, None, lo=0.0, doc="W, pump and motor losses into the oil")
+    filter_clogged_drop: float = spec(150 * PSI, "pressure", lo=0.0, doc="at full flow, clogged")
+    filter_switch_drop: float = spec(50 * PSI, "pressure", lo=0.0, doc="pressure filter switch")
+    pilot_filter_switch_clog: float = spec(0.5, None, lo=0.0, hi=1.0, doc="pilot switch level")
+
+
+@dataclass(frozen=True, slots=True)
+class SensorsConfig:
+    """What the DAQ sees of the simulated plant (SPEC §6): resolution, noise, update period."""
+
+    length_resolution: float = spec(5e-6, "length", lo=0.0, doc="<= 25 um, SPEC §6")
+    length_noise: float = spec(2e-6, "length", lo=0.0, doc="standard deviation")
+    length_period: float = spec(1e-3, "time", lo=0.0, doc="transducer update period")
+    pressure_noise: float = spec(1e4, "pressure", lo=0.0, doc="differential pressure, std")
+    pressure_resolution: float = spec(1e3, "pressure", lo=0.0)
+    supply_noise: float = spec(2e4, "pressure", lo=0.0)
+    spool_noise: float = spec(0.002, None, lo=0.0, doc="fraction of full stroke, std")
+    temperature_noise: float = spec(0.05, None, lo=0.0, doc="K, std")
+    limit_chain_reach: float = spec(1.1, "length", lo=0.0, doc="any axis from neutral")
+
+
+@dataclass(frozen=True, slots=True)
+class PlantConfig:
+    """Integration of the simulated plant (sim/): sub-steps, seed."""
+
+    seed: int = spec(0, None, lo=0, kind="int")
+    substep_safety: float = spec(1.0, None, lo=0.05, hi=2.5, doc="RK4 step x fastest rate")
+    max_substeps: int = spec(400, None, lo=1, kind="int", doc="per control period")
 
 
 @dataclass(frozen=True, slots=True)
@@ -216,6 +274,9 @@ class LimitsConfig:
     """Limits and timings of SPEC §2 (the in-loop and watchdog checks read them)."""
 
     condition_clamp: float = spec(30.0, None, lo=1.0, doc="cond(J) where commands are clamped")
+    stroke_margin: float = spec(
+        0.030, "length", lo=0.0, doc="commands keep this clear of each stroke end (cushions, limit switches)"
+    )
     condition_trip: float = spec(60.0, None, lo=1.0, doc="cond(J) that trips")
     transducer_margin: float = spec(0.010, "length", lo=0.0, doc="beyond the length limits")
     transducer_rate_max: float = spec(2.0, "velocity", lo=0.0, lo_open=True)
@@ -227,6 +288,8 @@ class LimitsConfig:
     command_stale_time: float = spec(0.100, "time", lo=0.0, lo_open=True)
     holding_time: float = spec(2.0, "time", lo=0.0, doc="holding -> parking")
     heartbeat_timeout: float = spec(0.010, "time", lo=0.0, lo_open=True)
+    overrun_limit: int = spec(20, None, lo=1, kind="int", doc="overruns within overrun_window that trip")
+    overrun_window: int = spec(1000, None, lo=1, kind="int", doc="cycles")
 
 
 @dataclass(frozen=True, slots=True)
@@ -243,6 +306,10 @@ class LoopConfig:
     """The fixed-rate control loop (SPEC §4)."""
 
     rate_hz: float = spec(1000.0, "frequency", lo=250.0, hi=2000.0)
+    fifo_priority: int = spec(0, None, lo=0, hi=99, kind="int", doc="SCHED_FIFO priority, 0 = off")
+    cpu: int = spec(-1, None, lo=-1, kind="int", doc="pin the loop to this CPU, -1 = any")
+    lock_memory: bool = spec(False, None, kind="bool", doc="mlockall")
+    cpu_dma_latency: bool = spec(True, None, kind="bool", doc="hold /dev/cpu_dma_latency at 0")
 
 
 @dataclass(frozen=True, slots=True)
@@ -264,6 +331,29 @@ class DriverConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class ControlConfig:
+    """The per-actuator valve law (SPEC §4 step 7): ``law`` is ``full`` or ``thesis``.
+
+    ``thesis``: the thesis controller, x = Kp (l_d - l) with fixed ``proportional_gain``
+    (m of spool per m of error, eq. 4.105), raw setpoints, nothing else. ``full``: the
+    position gain scheduled on length and load (a ``gain_margin`` fraction of the
+    Routh-Hurwitz bound 4.109, capped by ``position_gain_max``), plus each switchable term.
+    """
+
+    law: str = spec("full", None, kind="str", doc="full | thesis")
+    proportional_gain: float = spec(0.025, None, lo=0.0, doc="thesis Kp, m spool / m error")
+    gain_margin: float = spec(0.5, None, lo=0.0, lo_open=True, hi=1.0)
+    position_gain_max: float = spec(60.0, None, lo=0.0, lo_open=True, doc="1/s")
+    target_damping: float = spec(0.7, None, lo=0.0, hi=2.0, doc="xi_h reached with pressure feedback")
+    velocity_feedforward: bool = spec(True, None, kind="bool")
+    flow_feedforward: bool = spec(True, None, kind="bool", doc="Q = A l̇_d + (V/β) Ṗ_d")
+    force_feedforward: bool = spec(True, None, kind="bool", doc="inverse dynamics, eq. 4.78")
+    load_pressure_compensation: bool = spec(True, None, kind="bool")
+    pressure_feedback: bool = spec(True, None, kind="bool")
+    trajectory: bool = spec(True, None, kind="bool", doc="false: raw setpoints, as the thesis")
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     """The whole effective configuration."""
 
@@ -276,9 +366,12 @@ class Config:
     envelope: EnvelopeConfig = field(default_factory=EnvelopeConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     park: ParkConfig = field(default_factory=ParkConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     driver: DriverConfig = field(default_factory=DriverConfig)
+    sensors: SensorsConfig = field(default_factory=SensorsConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)
 
     def rigid_body(self) -> RigidBody:
         """Mass properties for the dynamics (§3.2): platform, its inertia and the actuators."""
@@ -289,15 +382,30 @@ class Config:
             actuator_mass=self.actuators.mass,
         )
 
+    def valve_cylinder(self) -> ValveCylinder:
+        """The controller's model of one valve + cylinder (Table 4.7, SPEC §2)."""
+        act, valve = self.actuators, self.valve
+        return ValveCylinder(
+            discharge_coefficient=valve.discharge_coefficient,
+            port_width=valve.port_width,
+            underlap=valve.underlap,
+            spool_stroke=valve.spool_stroke,
+            density=self.fluid.density,
+            bulk_modulus=self.fluid.bulk_modulus,
+            piston_area=act.piston_area,
+            annulus_area=act.annulus_area,
+            length_min=act.length_min,
+            dead_volume=act.dead_volume,
+            viscous_damping=act.viscous_damping,
+        )
+
     def workspace_limits(self) -> WorkspaceLimits:
         """Workspace limits (SPEC §2): length range, Table 1.2 envelope, joints, cond(J) margins."""
-        from motiond.kinematics.workspace import WorkspaceLimits
-
         t, r = self.envelope.translation, self.envelope.rotation
         return WorkspaceLimits.for_geometry(
             self.geometry.geometry(),
-            length_min=self.actuators.length_min,
-            length_max=self.actuators.length_max,
+            length_min=self.actuators.length_min + self.limits.stroke_margin,
+            length_max=self.actuators.length_max - self.limits.stroke_margin,
             envelope=np.array([t, t, t, r, r, r]),
             joint_angle_max=self.geometry.joint_angle_max,
             base_mount_tilt=self.geometry.base_mount_tilt,

@@ -70,3 +70,17 @@ def euler_rates_from_omega(angles: Array, omega: Array) -> Array:
     """Inverse of eq. 2.7: angle rates ``[roll_dot, pitch_dot, yaw_dot]`` from omega (rad/s)."""
     B = euler_rate_matrix(float(angles[0]), float(angles[1]), float(angles[2]))
     return np.asarray(np.linalg.solve(B, omega), dtype=np.float64)
+
+
+def cross(a: Array, b: Array) -> Array:
+    """a × b over the last axis (length 3), broadcasting; a faster ``np.cross`` for small arrays."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(a0.shape if a.ndim >= b.ndim else b0.shape)
+    if out.ndim:
+        out = np.empty((*out.shape, 3))
+        out[..., 0] = a1 * b2 - a2 * b1
+        out[..., 1] = a2 * b0 - a0 * b2
+        out[..., 2] = a0 * b1 - a1 * b0
+        return out
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])

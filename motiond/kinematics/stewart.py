@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from motiond.kinematics.rotation import euler_rate_matrix, rotation_matrix
+from motiond.kinematics.rotation import cross, euler_rate_matrix, rotation_matrix
 
 Array = NDArray[np.float64]
 
@@ -123,7 +123,7 @@ def jacobian_from_legs(legs: LegState) -> Array:
 
     ``(b_i - d) × R p_i / l_i`` of eq. 2.15 equals ``R p_i × n_i``.
     """
-    return np.hstack([legs.units, np.cross(legs.rotated, legs.units)])
+    return np.hstack([legs.units, cross(legs.rotated, legs.units)])
 
 
 def jacobian(geometry: Geometry, pose: Array) -> Array:
@@ -142,10 +142,10 @@ def pose_jacobian(geometry: Geometry, pose: Array) -> Array:
 def _u_dot(geometry: Geometry, legs: LegState, pose: Array, twist: Array) -> Array:
     """Time derivative of ``u_i = l_i J_i^T`` (the bracket of eq. 2.18), shape (6, 6)."""
     v, omega = twist[:3], twist[3:]
-    w_rp = np.cross(omega, legs.rotated)
+    w_rp = cross(omega, legs.rotated)
     b_minus_d = geometry.base_joints - pose[:3]
     top = w_rp + v
-    bottom = -np.cross(v, legs.rotated) + np.cross(b_minus_d, w_rp)
+    bottom = -cross(v, legs.rotated) + cross(b_minus_d, w_rp)
     return np.hstack([top, bottom])
 
 
@@ -171,11 +171,11 @@ def jacobian_ddot(geometry: Geometry, pose: Array, twist: Array, acceleration: A
     v, omega = twist[:3], twist[3:]
     a, alpha = acceleration[:3], acceleration[3:]
     rp = legs.rotated
-    w_rp = np.cross(omega, rp)
-    rp_ddot = np.cross(alpha, rp) + np.cross(omega, w_rp)
+    w_rp = cross(omega, rp)
+    rp_ddot = cross(alpha, rp) + cross(omega, w_rp)
     b_minus_d = geometry.base_joints - pose[:3]
     u_ddot = np.hstack(
-        [rp_ddot + a, -np.cross(a, rp) - 2.0 * np.cross(v, w_rp) + np.cross(b_minus_d, rp_ddot)]
+        [rp_ddot + a, -cross(a, rp) - 2.0 * cross(v, w_rp) + cross(b_minus_d, rp_ddot)]
     )
     l_dot = J @ twist
     J_dot = (_u_dot(geometry, legs, pose, twist) - J * l_dot[:, None]) / legs.lengths[:, None]

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from motiond.kinematics import _feasible
 from motiond.kinematics.stewart import Geometry, LegState, jacobian_from_legs, leg_state
 
 Array = NDArray[np.float64]
@@ -266,7 +267,31 @@ def _condition(legs: LegState) -> float:
 
 
 def is_feasible(geometry: Geometry, limits: WorkspaceLimits, pose: Array) -> bool:
-    """True when :func:`check_pose` would find no violation; cheaper (stops at the first)."""
+    """True when :func:`check_pose` would find no violation: the compiled kernel of
+    :mod:`motiond.kinematics._feasible` (a few µs), the numpy path without numba."""
+    kernel = _feasible.load_kernel()
+    if kernel is _feasible.feasible_kernel:  # no numba: numpy is faster than interpreted loops
+        return is_feasible_numpy(geometry, limits, pose)
+    return bool(
+        kernel(
+            geometry.base_joints,
+            geometry.platform_joints,
+            geometry.neutral,
+            np.asarray(pose, dtype=np.float64),
+            limits.length_min,
+            limits.length_max,
+            limits.envelope,
+            limits.base_mount_axes,
+            limits.platform_mount_axes,
+            limits.joint_cos_min,
+            limits.condition_clamp,
+            np.empty(81),
+        )
+    )
+
+
+def is_feasible_numpy(geometry: Geometry, limits: WorkspaceLimits, pose: Array) -> bool:
+    """:func:`is_feasible` in plain numpy (the reference the kernel is tested against)."""
     pose = np.asarray(pose, dtype=np.float64)
     relative = pose - geometry.neutral
     if not (np.abs(relative) <= limits.envelope).all():  # also False for NaN

@@ -1,0 +1,30 @@
+"""Compile plain-Python scalar kernels with numba, where numba is available.
+
+Kernels in this project are written in scalar loops that are valid Python as they stand
+(the tests run them that way against the numpy references) and compile unchanged. One
+module's helpers are jitted in its own namespace first, so the main kernel calls jitted
+callees.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from typing import Any
+
+
+def compile_kernel(
+    namespace: dict[str, Any], helpers: Iterable[str], main: str
+) -> Callable[..., Any] | None:
+    """Jit ``helpers`` in ``namespace`` (replacing them there), then ``main``; None without numba.
+
+    Compiled code is cached on disk (``cache=True``), so only the first process compiles.
+    """
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - numba is a declared dependency
+        return None
+    jit = numba.njit(cache=True, nogil=True)
+    for name in helpers:
+        namespace[name] = jit(namespace[name])
+    kernel: Callable[..., Any] = jit(namespace[main])
+    return kernel

@@ -1,0 +1,204 @@
+"""The setpoint side of the control cycle in one compiled kernel (SPEC §4 steps 6-7).
+
+For a setpoint pose with its pose rates and accelerations: the lengths (eqs. 2.1, 2.5), the
+jacobian (eq. 2.15), l̇_d = J twist (eq. 2.26), the forces the motion needs (eq. 4.78 with
+the moving masses and B l̇: the same model as :func:`motiond.kinematics.dynamics.
+inverse_dynamics`) and the load mass each actuator sees, ``m_a + (J^-T D J^-1)_ii``. Plain
+numpy spends ~300 µs on this per cycle in call overhead; compiled it is a few µs. Valid
+Python as written (the tests run it uncompiled against the numpy functions).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from motiond._jit import compile_kernel
+
+Array = NDArray[np.float64]
+
+
+def _solve(A: Array, b: Array, out: Array) -> bool:
+    """Gaussian elimination with partial pivoting of the 6x6 system A out = b (A, b destroyed)."""
+    for col in range(6):
+        piv = col
+        best = abs(A[col, col])
+        for r in range(col + 1, 6):
+            if abs(A[r, col]) > best:
+                best = abs(A[r, col])
+                piv = r
+        if best < 1e-300:
+            return False
+        if piv != col:
+            for k in range(6):
+                tmp = A[col, k]
+                A[col, k] = A[piv, k]
+                A[piv, k] = tmp
+            tmp = b[col]
+            b[col] = b[piv]
+            b[piv] = tmp
+        for r in range(col + 1, 6):
+            f = A[r, col] / A[col, col]
+            for k in range(col, 6):
+                A[r, k] -= f * A[col, k]
+            b[r] -= f * b[col]
+    for r in range(5, -1, -1):
+        s = b[r]
+        for k in range(r + 1, 6):
+            s -= A[r, k] * out[k]
+        out[r] = s / A[r, r]
+    return True
+
+
+def setpoint_kernel(
+    base: Array,
+    plat: Array,
+    pose: Array,
+    rates: Array,
+    acc: Array,
+    body: Array,
+    dynamic: bool,
+    lengths: Array,
+    l_dot: Array,
+    forces: Array,
+    load_mass: Array,
+    work: Array,
+) -> bool:
+    """Fill lengths, l_dot, forces and load_mass (6 each) for a base-frame setpoint.
+
+    ``rates``/``acc``: time derivatives of the pose vector (m/s, rad/s; m/s^2, rad/s^2).
+    ``body``: [mass, Ixx, Iyy, Izz, moving mass, gravity, viscous damping B]. ``dynamic``:
+    False gives the static load (no motion terms). ``work``: scratch, at least 200 floats.
+    Returns False when J is singular (forces and masses then left unchanged).
+    """
+    m, ma, g, visc = body[0], body[4], body[5], body[6]
+    cr, sr = math.cos(pose[3]), math.sin(pose[3])
+    cp, sp = math.cos(pose[4]), math.sin(pose[4])
+    cy, sy = math.cos(pose[5]), math.sin(pose[5])
+    R = work[0:9].reshape((3, 3))
+    R[0, 0] = cp * cy
+    R[0, 1] = sr * sp * cy - cr * sy
+    R[0, 2] = cr * sp * cy + sr * sy
+    R[1, 0] = cp * sy
+    R[1, 1] = sr * sp * sy + cr * cy
+    R[1, 2] = cr * sp * sy - sr * cy
+    R[2, 0] = -sp
+    R[2, 1] = sr * cp
+    R[2, 2] = cr * cp
+    # twist and acceleration (eqs. 2.7, 2.8, 2.22)
+    tw = work[9:15]
+    ac = work[15:21]
+    for k in range(3):
+        tw[k] = rates[k] if dynamic else 0.0
+        ac[k] = acc[k] if dynamic else 0.0
+    rd, pd, yd = rates[3], rates[4], rates[5]
+    ra, pa, ya = acc[3], acc[4], acc[5]
+    if dynamic:
+        tw[3] = cp * cy * rd - sy * pd
+        tw[4] = cp * sy * rd + cy * pd
+        tw[5] = -sp * rd + yd
+        ac[3] = cp * cy * ra - sy * pa + (-sp * cy * pd - cp * sy * yd) * rd - cy * yd * pd
+        ac[4] = cp * sy * ra + cy * pa + (-sp * sy * pd + cp * cy * yd) * rd - sy * yd * pd
+        ac[5] = -sp * ra + ya - cp * pd * rd
+    else:
+        for k in range(3, 6):
+            tw[k] = 0.0
+            ac[k] = 0.0
+    J = work[21:57].reshape((6, 6))
+    jdt = work[57:63]  # J̇ twist
+    wx, wy, wz = tw[3], tw[4], tw[5]
+    for i in range(6):
+        r0 = R[0, 0] * plat[i, 0] + R[0, 1] * plat[i, 1] + R[0, 2] * plat[i, 2]
+        r1 = R[1, 0] * plat[i, 0] + R[1, 1] * plat[i, 1] + R[1, 2] * plat[i, 2]
+        r2 = R[2, 0] * plat[i, 0] + R[2, 1] * plat[i, 1] + R[2, 2] * plat[i, 2]
+        a0 = r0 + pose[0] - base[i, 0]
+        a1 = r1 + pose[1] - base[i, 1]
+        a2 = r2 + pose[2] - base[i, 2]
+        length = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        n0, n1, n2 = a0 / length, a1 / length, a2 / length
+        lengths[i] = length
+        J[i, 0] = n0
+        J[i, 1] = n1
+        J[i, 2] = n2
+        J[i, 3] = r1 * n2 - r2 * n1
+        J[i, 4] = r2 * n0 - r0 * n2
+        J[i, 5] = r0 * n1 - r1 * n0
+        # ȧ = v + ω × Rp, l̇ = n · ȧ, (J̇ twist) = n · (ω × (ω × Rp)) + (|ȧ|² - l̇²) / l
+        c0 = wy * r2 - wz * r1
+        c1 = wz * r0 - wx * r2
+        c2 = wx * r1 - wy * r0
+        d0, d1, d2 = tw[0] + c0, tw[1] + c1, tw[2] + c2
+        ld = n0 * d0 + n1 * d1 + n2 * d2
+        l_dot[i] = ld
+        e0 = wy * c2 - wz * c1
+        e1 = wz * c0 - wx * c2
+        e2 = wx * c1 - wy * c0
+        jdt[i] = n0 * e0 + n1 * e1 + n2 * e2 + (d0 * d0 + d1 * d1 + d2 * d2 - ld * ld) / length
+    # D (eq. 4.79) with I_b = R diag(I) R^T, and the wrench D acc + E (eqs. 4.77, 4.80)
+    Ib = work[63:72].reshape((3, 3))
+    for r in range(3):
+        for c in range(3):
+            Ib[r, c] = (
+                R[r, 0] * body[1] * R[c, 0]
+                + R[r, 1] * body[2] * R[c, 1]
+                + R[r, 2] * body[3] * R[c, 2]
+            )
+    wrench = work[72:78]
+    wrench[0] = m * ac[0]
+    wrench[1] = m * ac[1]
+    wrench[2] = m * ac[2] + m * g
+    h0 = Ib[0, 0] * wx + Ib[0, 1] * wy + Ib[0, 2] * wz
+    h1 = Ib[1, 0] * wx + Ib[1, 1] * wy + Ib[1, 2] * wz
+    h2 = Ib[2, 0] * wx + Ib[2, 1] * wy + Ib[2, 2] * wz
+    wrench[3] = Ib[0, 0] * ac[3] + Ib[0, 1] * ac[4] + Ib[0, 2] * ac[5] + wy * h2 - wz * h1
+    wrench[4] = Ib[1, 0] * ac[3] + Ib[1, 1] * ac[4] + Ib[1, 2] * ac[5] + wz * h0 - wx * h2
+    wrench[5] = Ib[2, 0] * ac[3] + Ib[2, 1] * ac[4] + Ib[2, 2] * ac[5] + wx * h1 - wy * h0
+    A = work[78:114].reshape((6, 6))
+    rhs = work[114:120]
+    sol = work[120:126]
+    for r in range(6):
+        for c in range(6):
+            A[r, c] = J[c, r]  # J^T
+        rhs[r] = wrench[r]
+    if not _solve(A, rhs, sol):
+        return False
+    for i in range(6):
+        l_ddot = jdt[i]
+        for k in range(6):
+            l_ddot += J[i, k] * ac[k]
+        f = sol[i] + ma * (l_ddot + g * J[i, 2])  # -ma g_n = +ma g n_z
+        if dynamic:
+            f += visc * l_dot[i]
+        forces[i] = f
+    # load mass: m_a + (J^-T D J^-1)_ii, column i of J^-1 from J x = e_i
+    col = work[126:132]
+    for i in range(6):
+        for r in range(6):
+            for c in range(6):
+                A[r, c] = J[r, c]
+            rhs[r] = 1.0 if r == i else 0.0
+        if not _solve(A, rhs, col):
+            return False
+        s = m * (col[0] * col[0] + col[1] * col[1] + col[2] * col[2])
+        for r in range(3):
+            for c in range(3):
+                s += col[3 + r] * Ib[r, c] * col[3 + c]
+        load_mass[i] = ma + s
+    return True
+
+
+_KERNEL: Callable[..., Any] | None = None
+_TRIED = False
+
+
+def load_kernel() -> Callable[..., Any]:
+    """The compiled :func:`setpoint_kernel`, or the plain-Python one without numba."""
+    global _KERNEL, _TRIED
+    if not _TRIED:
+        _TRIED = True
+        _KERNEL = compile_kernel(globals(), ("_solve",), "setpoint_kernel")
+    return _KERNEL if _KERNEL is not None else setpoint_kernel

@@ -1,0 +1,166 @@
+"""The compiled cycle kernels against the numpy references they replace on the hot path."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from motiond.config import load_config
+from motiond.control import ValveLaw
+from motiond.kinematics import _feasible, _setpoint
+from motiond.kinematics.dynamics import inverse_dynamics, mass_matrix
+from motiond.kinematics.rotation import euler_rate_matrix, euler_rate_matrix_dot
+from motiond.kinematics.stewart import condition_number, jacobian_from_legs, leg_state
+from motiond.kinematics.workspace import is_feasible, is_feasible_numpy
+
+CONFIG = load_config(None)
+GEOMETRY = CONFIG.geometry.geometry()
+BODY = CONFIG.rigid_body()
+LIMITS = CONFIG.workspace_limits()
+VALVE = CONFIG.valve_cylinder()
+B_VISC = CONFIG.actuators.viscous_damping
+
+vec6 = st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6).map(np.array)
+
+
+@settings(deadline=None, max_examples=80)
+@given(offset=vec6, rates=vec6, acc=vec6, dynamic=st.booleans())
+def test_setpoint_kernel_matches_the_numpy_dynamics(offset, rates, acc, dynamic) -> None:  # type: ignore[no-untyped-def]
+    pose = GEOMETRY.neutral + offset * np.array([0.3, 0.3, 0.3, 0.4, 0.4, 0.4])
+    rates = rates * np.array([1.0, 1.0, 1.0, 0.5, 0.5, 0.5])
+    acc = acc * 9.8
+    body = np.array([BODY.mass, *BODY.inertia, BODY.moving_mass, BODY.gravity, B_VISC])
+    out = [np.zeros(6) for _ in range(4)]
+    ok = _setpoint.load_kernel()(
+        GEOMETRY.base_joints,
+        GEOMETRY.platform_joints,
+        pose,
+        rates,
+        acc,
+        body,
+        dynamic,
+        *out,
+        np.zeros(200),
+    )
+    assert ok
+    B = euler_rate_matrix(*pose[3:])
+    Bdot = euler_rate_matrix_dot(pose[3], pose[4], pose[5], rates[4], rates[5])
+    twist = np.r_[rates[:3], B @ rates[3:]] if dynamic else np.zeros(6)
+    accel = np.r_[acc[:3], B @ acc[3:] + Bdot @ rates[3:]] if dynamic else np.zeros(6)
+    legs = leg_state(GEOMETRY, pose)
+    J = jacobian_from_legs(legs)
+    forces = inverse_dynamics(
+        BODY, GEOMETRY, pose, twist, accel, viscous_damping=B_VISC if dynamic else 0.0
+    )
+    Jinv = np.linalg.inv(J)
+    mass = BODY.moving_mass + np.einsum("ji,jk,ki->i", Jinv, mass_matrix(BODY, legs.rotation), Jinv)
+    assert out[0] == pytest.approx(legs.lengths, abs=1e-12)
+    assert out[1] == pytest.approx(J @ twist, abs=1e-9)
+    assert out[2] == pytest.approx(forces, rel=1e-9, abs=1e-6)
+    assert out[3] == pytest.approx(mass, rel=1e-9)
+
+
+@settings(deadline=None, max_examples=300)
+@given(offset=vec6)
+def test_feasibility_kernel_agrees_with_numpy(offset: np.ndarray) -> None:
+    pose = GEOMETRY.neutral + offset * np.array([1.0, 1.0, 1.0, 0.9, 0.9, 0.9])
+    assert is_feasible(GEOMETRY, LIMITS, pose) == is_feasible_numpy(GEOMETRY, LIMITS, pose)
+
+
+@settings(deadline=None, max_examples=100)
+@given(offset=vec6)
+def test_jacobi_condition_number_matches_the_svd(offset: np.ndarray) -> None:
+    pose = GEOMETRY.neutral + offset * np.array([0.5, 0.5, 0.5, 1.2, 1.2, 1.2])
+    J = jacobian_from_legs(leg_state(GEOMETRY, pose))
+    expected = condition_number(J)
+    got = _feasible._condition_jtj(J.T @ J)
+    if expected < 1e6:
+        assert got == pytest.approx(expected, rel=1e-6)
+
+
+def _law(**flags: bool) -> ValveLaw:
+    c = CONFIG.control
+    return ValveLaw(
+        VALVE,
+        law="full",
+        gain_margin=c.gain_margin,
+        position_gain_max=c.position_gain_max,
+        target_damping=c.target_damping,
+        **flags,
+    )
+
+
+def test_valve_law_at_rest_holds_the_load() -> None:
+    """At the setpoint with the static load, the flow command is zero: the spool sits at the
+    null of eq. 4.90 for that pressure (a little off centre, from the underlap)."""
+    law = _law()
+    lengths = np.full(6, 2.6)
+    Ps = CONFIG.power_unit.supply_pressure
+    force = np.full(6, -500.0)
+    Pc = (force + Ps * VALVE.annulus_area) / VALVE.piston_area
+    law.schedule(np.full(6, 100.0))
+    spool = law.command(lengths, lengths, np.zeros(6), force, Pc - Ps, Ps, 0.001)
+    flow = VALVE.flow(spool * VALVE.spool_stroke, Pc, Ps)
+    assert np.abs(flow).max() < 1e-12
+    assert np.abs(spool).max() < 1e-3
+
+
+def test_valve_law_velocity_feedforward_gives_that_speed() -> None:
+    """With only velocity feed-forward and load compensation, Q = A l̇_d through eq. 4.90."""
+    law = _law(flow_feedforward=False, pressure_feedback=False)
+    lengths = np.full(6, 2.6)
+    Ps = CONFIG.power_unit.supply_pressure
+    Pc = np.full(6, 7.2e6)
+    v = np.array([0.3, -0.3, 0.1, -0.1, 0.5, -0.5])
+    spool = law.command(lengths, lengths, v, np.full(6, -500.0), Pc - Ps, Ps, 0.001)
+    flow = VALVE.flow(spool * VALVE.spool_stroke, Pc, Ps)
+    assert flow == pytest.approx(VALVE.piston_area * v, rel=1e-9)
+
+
+def test_scheduled_gain_is_a_margin_of_the_routh_hurwitz_bound() -> None:
+    law = _law(pressure_feedback=False)
+    lengths = np.linspace(1.9, 3.0, 6)
+    mass = np.linspace(20.0, 500.0, 6)
+    law.schedule(mass)
+    Ps = CONFIG.power_unit.supply_pressure
+    Pc = np.full(6, 7.2e6)
+    law.command(lengths, lengths, np.zeros(6), np.full(6, -500.0), Pc - Ps, Ps, 0.001)
+    x = np.zeros(6)  # linearised at the previous cycle's spool: centred on the first call
+    Kc = VALVE.flow_pressure_coefficient(x, Pc, Ps)
+    Kq = VALVE.flow_gain(x, Pc, Ps)
+    kp_bound = VALVE.routh_hurwitz_gain(lengths, mass, Kc, Kq)  # eq. 4.109, m/m
+    kv_bound = kp_bound * Kq / VALVE.piston_area
+    expected = np.minimum(CONFIG.control.gain_margin * kv_bound, CONFIG.control.position_gain_max)
+    assert law.position_gain == pytest.approx(expected, rel=1e-9)
+    # the hydraulic frequency falls with volume and mass, so does the gain where uncapped
+    uncapped = expected < CONFIG.control.position_gain_max
+    assert np.all(np.diff(law.position_gain[uncapped]) < 0)
+
+
+def test_pressure_feedback_reaches_the_target_damping() -> None:
+    law = _law()
+    lengths = np.full(6, 2.6)
+    mass = np.full(6, 200.0)
+    law.schedule(mass)
+    Ps = CONFIG.power_unit.supply_pressure
+    Pc = np.full(6, 7.2e6)
+    law.command(lengths, lengths, np.zeros(6), np.full(6, -500.0), Pc - Ps, Ps, 0.001)
+    Kc = VALVE.flow_pressure_coefficient(np.zeros(6), Pc, Ps)  # at the previous (centred) spool
+    xi = VALVE.hydraulic_damping(lengths, mass, Kc + law.damping_gain)
+    assert xi == pytest.approx(np.full(6, CONFIG.control.target_damping), rel=1e-9)
+
+
+def test_thesis_law_is_proportional() -> None:
+    law = ValveLaw(VALVE, law="thesis", proportional_gain=0.025)
+    lengths = np.full(6, 2.6)
+    error = np.array([0.001, -0.002, 0.0, 0.01, -0.5, 0.05])
+    spool = law.command(
+        lengths, lengths + error, np.ones(6), np.zeros(6), np.zeros(6), 1.3e7, 0.001
+    )
+    expected = np.clip(0.025 * error / VALVE.spool_stroke, -1, 1)
+    assert spool == pytest.approx(expected)
+    assert math.isclose(spool[4], -1.0)
