@@ -1,0 +1,538 @@
+"""The daemon's Zenoh edge (SPEC §5): commands in through a non-blocking inbox, state out.
+
+Threads: zenoh runs its callbacks on its own Python threads (one per subscriber or queryable);
+the bridge adds one publisher thread. The control loop never waits on any of them:
+
+- ``{prefix}/cmd/pose`` is parsed in the subscriber callback (:func:`parse_pose_command`,
+  ~10 µs); an accepted command replaces :meth:`CommandInbox.latest_pose` (a reference swap),
+  a rejected one becomes a ``reject`` event and is counted.
+- ``{prefix}/srv/{engage,park,stop,reset}`` and ``{prefix}/sim/{fault,clear}`` become
+  :class:`Request` objects in a deque; the loop pops them (:meth:`CommandInbox.pop_request`)
+  and answers with ``request.reply({...})``; the queryable's thread waits for that answer
+  (``reply_timeout``, 1 s) and sends it as the query's reply.
+- ``{prefix}/srv/status`` and ``{prefix}/srv/config`` are answered here from the latest
+  :class:`StateSnapshot` and the effective config, without the loop.
+- the loop hands over state and events with :meth:`Bridge.offer_state` (store the latest) and
+  :meth:`Bridge.offer_event` (append to a deque); the publisher thread publishes the latest
+  state at ``state_rate_hz`` on ``{prefix}/state`` and every event on ``{prefix}/events``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import json
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from motiond.config import Config, config_to_mapping
+from motiond.config.schema import ZenohConfig
+from motiond.protocol import (
+    Event,
+    PoseCommand,
+    Rejection,
+    StateSnapshot,
+    event_to_json,
+    parse_pose_command,
+    parse_service_request,
+    rejection_event,
+    state_to_dict,
+    state_to_json,
+    to_json,
+)
+
+log = logging.getLogger(__name__)
+
+#: how long a queryable waits for the loop's answer (s)
+REPLY_TIMEOUT = 1.0
+#: how long ``engage`` with a client name waits for that client's liveliness token (s)
+TOKEN_WAIT = 0.5
+#: ``reject`` events published per second at most; the rest are counted as suppressed
+REJECT_EVENTS_PER_S = 20
+#: events waiting for the publisher thread at most (the oldest are dropped beyond)
+EVENT_QUEUE = 1000
+#: the loop's services (queryables under ``srv/``) and, with the simulated plant, under ``sim/``
+LOOP_SERVICES = ("engage", "park", "stop", "reset")
+SIM_SERVICES = {"fault": "sim_fault", "clear": "sim_clear"}
+JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+class BridgeError(RuntimeError):
+    """The Zenoh session cannot be opened or declared (bad config, port in use)."""
+
+
+def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
+    """``top`` merged into a copy of ``base``, recursively for mappings."""
+    out = copy.deepcopy(base)
+    for key, value in top.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def session_config(zcfg: ZenohConfig, listen: str | None = None) -> dict[str, Any]:
+    """The daemon's Zenoh session config as a mapping (see :func:`zenoh_config`)."""
+    embedded = {
+        "mode": "peer",
+        "listen": {"endpoints": [zcfg.listen]},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+    }
+    merged = _merge(embedded, zcfg.session)
+    if listen is not None:
+        merged = _merge(merged, {"listen": {"endpoints": [listen]}})
+    return merged
+
+
+def zenoh_config(zcfg: ZenohConfig, listen: str | None = None) -> zenoh.Config:
+    """The daemon's Zenoh session config (SPEC §5).
+
+    Embedded default: peer mode, multicast and gossip scouting off, listening on
+    ``zcfg.listen``; ``zcfg.session`` (Zenoh's own config keys) is merged on top, for a lab
+    network; ``listen`` (the command line's ``--listen``) has the last word on the endpoint.
+    """
+    try:
+        return zenoh.Config.from_json5(json.dumps(session_config(zcfg, listen)))
+    except zenoh.ZError as exc:
+        raise BridgeError(f"zenoh.session: {exc}") from None
+
+
+@dataclass(frozen=True, slots=True)
+class Request:
+    """A service request for the loop: ``kind`` is ``engage``, ``park``, ``stop``, ``reset``,
+    ``sim_fault`` or ``sim_clear``; ``payload`` its parameters (``{"client": NAME}`` or ``{}``
+    for engage, ``{"fault": NAME, ...params}`` for sim_fault, else ``{}``).
+
+    Answer with ``reply({"ok": True, ...})`` or ``reply({"ok": False, "error": "..."})``;
+    only the first answer counts and it never blocks. ``deadline`` (``time.monotonic()``, s):
+    after it the client has been told that the daemon did not answer, and
+    :meth:`CommandInbox.pop_request` discards the request unexecuted.
+    """
+
+    kind: str
+    payload: dict[str, Any]
+    reply: Callable[[dict[str, Any]], None]
+    deadline: float = float("inf")
+
+
+class _Answer:
+    """The slot a :class:`Request`'s reply fills; the queryable's thread waits on it."""
+
+    __slots__ = ("answer", "done")
+
+    def __init__(self) -> None:
+        self.answer: dict[str, Any] | None = None
+        self.done = threading.Event()
+
+    def __call__(self, answer: dict[str, Any]) -> None:
+        if self.answer is None:
+            self.answer = answer
+            self.done.set()
+
+
+class CommandInbox:
+    """What the loop reads each cycle, never blocking.
+
+    The bridge feeds it from zenoh's threads (:meth:`deliver_pose`, :meth:`submit`,
+    :meth:`client_appeared`, :meth:`client_vanished`); a loop test can feed it directly.
+    """
+
+    __slots__ = ("_clients", "_clients_changed", "_latest", "_requests")
+
+    def __init__(self) -> None:
+        self._latest: PoseCommand | None = None
+        self._requests: deque[Request] = deque()
+        self._clients: set[str] = set()
+        self._clients_changed = threading.Condition()
+
+    def latest_pose(self) -> PoseCommand | None:
+        """The newest accepted pose command, or None before the first (a reference read)."""
+        return self._latest
+
+    def pop_request(self) -> Request | None:
+        """The oldest pending request, or None; requests past their deadline are dropped."""
+        while True:
+            try:
+                request = self._requests.popleft()
+            except IndexError:
+                return None
+            if request.deadline == float("inf") or time.monotonic() <= request.deadline:
+                return request
+
+    def client_alive(self, name: str) -> bool:
+        """Whether the liveliness token ``{prefix}/clients/<name>`` is present now."""
+        return name in self._clients
+
+    def clients(self) -> list[str]:
+        """Names of the clients whose liveliness token is present, sorted."""
+        return sorted(self._clients)
+
+    def deliver_pose(self, command: PoseCommand) -> None:
+        """Make ``command`` the latest pose command."""
+        self._latest = command
+
+    def submit(self, request: Request) -> None:
+        """Queue a request for the loop."""
+        self._requests.append(request)
+
+    def client_appeared(self, name: str) -> None:
+        """A client's liveliness token appeared."""
+        with self._clients_changed:
+            self._clients.add(name)
+            self._clients_changed.notify_all()
+
+    def client_vanished(self, name: str) -> None:
+        """A client's liveliness token disappeared (undeclared, or its session was lost)."""
+        with self._clients_changed:
+            self._clients.discard(name)
+            self._clients_changed.notify_all()
+
+    def wait_for_client(self, name: str, timeout: float) -> bool:
+        """Wait up to ``timeout`` (s) for the client's token; True when it is present."""
+        with self._clients_changed:
+            return self._clients_changed.wait_for(lambda: name in self._clients, timeout)
+
+
+class Bridge:
+    """The daemon's Zenoh session and its entities (SPEC §5); a context manager.
+
+    ``config``: the effective config (``zenoh`` section, the ``envelope`` poses are checked
+    against, and what ``srv/config`` replies). ``listen`` overrides the endpoint.
+    ``sim_faults``: declare ``sim/fault`` and ``sim/clear`` (the simulated plant only).
+    ``t0``: the daemon's start on the ``time.monotonic()`` clock, for the ``t`` of the
+    events the bridge makes itself (default: now). ``reply_timeout``: s the loop has to
+    answer a request. ``config_mapping``: what ``srv/config`` replies (default:
+    ``config_to_mapping(config)``). The session is open once the constructor returns; ``close()`` (or
+    leaving the ``with`` block, also on an exception) undeclares everything and closes it.
+    """
+
+    def __init__(
+        self,
+        config: Config,
+        listen: str | None = None,
+        sim_faults: bool = False,
+        *,
+        t0: float | None = None,
+        reply_timeout: float = REPLY_TIMEOUT,
+        config_mapping: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.config = config
+        self.prefix = config.zenoh.prefix
+        self.endpoints: list[str] = list(
+            session_config(config.zenoh, listen).get("listen", {}).get("endpoints", [])
+        )
+        self.inbox = CommandInbox()
+        self.t0 = time.monotonic() if t0 is None else t0
+        self.reply_timeout = reply_timeout
+        self._envelope = config.envelope
+        self._period = 1.0 / config.zenoh.state_rate_hz
+        self._state: StateSnapshot | None = None
+        self._events: deque[Event] = deque(maxlen=EVENT_QUEUE)
+        self._wake = threading.Event()
+        self._stopping = False
+        self._closed = False
+        self._seq_lock = threading.Lock()
+        self._last_seq: int | None = None
+        self._reject_lock = threading.Lock()
+        self._reject_window = 0.0
+        self._reject_budget = 0
+        self._pending: set[_Answer] = set()
+        mapping = config_to_mapping(config) if config_mapping is None else config_mapping
+        self._config_reply = to_json({"ok": True, "config": mapping})
+        self.counters = {
+            "accepted": 0,
+            "rejected": 0,
+            "suppressed_events": 0,
+            "dropped_events": 0,
+            "states_published": 0,
+            "events_published": 0,
+            "requests": 0,
+            "timeouts": 0,
+            "errors": 0,
+        }
+        self._session: zenoh.Session | None = None
+        self._entities: list[Any] = []
+        self._thread: threading.Thread | None = None
+        try:
+            self._open(zenoh_config(config.zenoh, listen), sim_faults)
+        except BaseException:
+            self.close()
+            raise
+
+    # -- set-up and tear-down ----------------------------------------------------------------
+
+    def _open(self, zconf: zenoh.Config, sim_faults: bool) -> None:
+        try:
+            self._session = session = zenoh.open(zconf)
+        except zenoh.ZError as exc:
+            raise BridgeError(f"cannot open Zenoh on {', '.join(self.endpoints)}: {exc}") from None
+        p = self.prefix
+        try:
+            self._state_pub = session.declare_publisher(
+                f"{p}/state",
+                encoding=JSON,
+                express=True,
+                congestion_control=zenoh.CongestionControl.DROP,
+            )
+            self._event_pub = session.declare_publisher(
+                f"{p}/events",
+                encoding=JSON,
+                express=True,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+            self._entities += [self._state_pub, self._event_pub]
+            self._entities.append(
+                session.liveliness().declare_subscriber(
+                    f"{p}/clients/*", self._on_client, history=True
+                )
+            )
+            self._entities.append(session.declare_subscriber(f"{p}/cmd/pose", self._on_pose))
+            services = [(f"srv/{name}", name) for name in LOOP_SERVICES]
+            if sim_faults:
+                services += [(f"sim/{name}", kind) for name, kind in SIM_SERVICES.items()]
+            for suffix, kind in services:
+                key = f"{p}/{suffix}"
+                self._entities.append(
+                    session.declare_queryable(key, self._request_handler(kind, key))
+                )
+            for kind, answer in (("status", self._status), ("config", self._config)):
+                self._entities.append(
+                    session.declare_queryable(
+                        f"{p}/srv/{kind}", self._read_only_handler(kind, answer)
+                    )
+                )
+            # declared last: a client that sees the daemon alive finds every service
+            self._entities.append(session.liveliness().declare_token(f"{p}/alive"))
+        except zenoh.ZError as exc:
+            raise BridgeError(f"cannot declare the motiond keys under {p!r}: {exc}") from None
+        self._thread = threading.Thread(
+            target=self._publish_loop, name="motiond-bridge-publisher", daemon=True
+        )
+        self._thread.start()
+
+    def close(self) -> None:
+        """Answer pending requests, stop the publisher, undeclare everything, close the session."""
+        if self._closed:
+            return
+        self._closed = True
+        for answer in list(self._pending):
+            answer({"ok": False, "error": "the daemon is shutting down"})
+        self._stopping = True
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        for entity in reversed(self._entities):
+            with contextlib.suppress(zenoh.ZError):  # already gone with its session
+                entity.undeclare()
+        self._entities.clear()
+        if self._session is not None:
+            try:
+                self._session.close()  # type: ignore[no-untyped-call]
+            except zenoh.ZError:  # pragma: no cover
+                log.exception("motiond bridge: closing the Zenoh session")
+
+    def __enter__(self) -> Bridge:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- the loop's side: non-blocking ------------------------------------------------------
+
+    def offer_state(self, state: StateSnapshot) -> None:
+        """Make ``state`` the latest state (published at ``state_rate_hz``, and ``status``)."""
+        self._state = state
+
+    def offer_event(self, event: Event) -> None:
+        """Queue ``event`` for ``{prefix}/events`` (the oldest is dropped beyond EVENT_QUEUE)."""
+        if len(self._events) == EVENT_QUEUE:
+            self.counters["dropped_events"] += 1
+        self._events.append(event)
+        self._wake.set()
+
+    def now(self) -> float:
+        """The daemon's clock: s since ``t0`` on ``time.monotonic()``."""
+        return time.monotonic() - self.t0
+
+    # -- zenoh's threads ----------------------------------------------------------------------
+
+    def _on_pose(self, sample: zenoh.Sample) -> None:
+        received = time.monotonic()
+        try:
+            payload = sample.payload.to_bytes()
+            with self._seq_lock:
+                result = parse_pose_command(payload, received, self._envelope, self._last_seq)
+                if isinstance(result, PoseCommand):
+                    if result.seq is not None:
+                        self._last_seq = result.seq
+                    self.inbox.deliver_pose(result)
+                    self.counters["accepted"] += 1
+                    return
+            self._reject(result, f"{self.prefix}/cmd/pose")
+        except Exception:  # never let a message kill the subscriber
+            self._error("pose command")
+
+    def _reject(self, rejection: Rejection, source: str) -> None:
+        """Count a rejection and publish it as a ``reject`` event, at most
+        REJECT_EVENTS_PER_S per second (the next one published says how many were not)."""
+        now = time.monotonic()
+        with self._reject_lock:
+            self.counters["rejected"] += 1
+            if now - self._reject_window >= 1.0:
+                self._reject_window = now
+                self._reject_budget = REJECT_EVENTS_PER_S
+            if self._reject_budget <= 0:
+                self.counters["suppressed_events"] += 1
+                return
+            self._reject_budget -= 1
+            suppressed = self.counters["suppressed_events"]
+        self.offer_event(rejection_event(now - self.t0, rejection, source, suppressed))
+
+    def _request_handler(self, kind: str, key: str) -> Callable[[zenoh.Query], None]:
+        def handle(query: zenoh.Query) -> None:
+            try:
+                self._reply(query, key, self._serve(kind, key, query))
+            except Exception:
+                self._error(key)
+                self._reply(query, key, {"ok": False, "error": "internal error in the bridge"})
+
+        return handle
+
+    def _serve(self, kind: str, key: str, query: zenoh.Query) -> dict[str, Any]:
+        """Parse a request, hand it to the loop and wait for its answer (on zenoh's thread)."""
+        payload = query.payload.to_bytes() if query.payload is not None else None
+        params = parse_service_request(kind, payload)
+        if isinstance(params, Rejection):
+            self._reject(params, key)
+            return {"ok": False, "error": params.reason}
+        name = params.get("client")
+        if name is not None and not self.inbox.wait_for_client(name, TOKEN_WAIT):
+            return {
+                "ok": False,
+                "error": f"client {name!r} has no liveliness token {self.prefix}/clients/{name}: "
+                "declare it before engaging",
+            }
+        answer = _Answer()
+        self._pending.add(answer)  # before the check: close() answers every pending request
+        self.counters["requests"] += 1
+        try:
+            if self._closed:
+                return {"ok": False, "error": "the daemon is shutting down"}
+            deadline = time.monotonic() + self.reply_timeout
+            self.inbox.submit(Request(kind, params, answer, deadline))
+            if not answer.done.wait(self.reply_timeout):
+                self.counters["timeouts"] += 1
+                return {"ok": False, "error": "daemon did not answer"}
+        finally:
+            self._pending.discard(answer)
+        result = answer.answer
+        if not isinstance(result, dict) or not isinstance(result.get("ok"), bool):
+            return {"ok": False, "error": f"the daemon's answer is malformed: {result!r:.80}"}
+        if kind == "engage" and result["ok"]:
+            with self._seq_lock:  # a new engagement starts a new command sequence
+                self._last_seq = None
+        return result
+
+    def _reply(self, query: zenoh.Query, key: str, answer: dict[str, Any] | bytes) -> None:
+        payload = answer if isinstance(answer, bytes) else to_json(answer)
+        try:
+            query.reply(key, payload, encoding=JSON)
+        except zenoh.ZError:  # the querier is gone, or the session is closing
+            self.counters["errors"] += 1
+
+    def _read_only_handler(
+        self, kind: str, answer: Callable[[], dict[str, Any] | bytes]
+    ) -> Callable[[zenoh.Query], None]:
+        """``srv/status`` and ``srv/config``: answered here, without the loop."""
+        key = f"{self.prefix}/srv/{kind}"
+
+        def handle(query: zenoh.Query) -> None:
+            try:
+                payload = query.payload.to_bytes() if query.payload is not None else None
+                params = parse_service_request(kind, payload)
+                if isinstance(params, Rejection):
+                    self._reject(params, key)
+                    self._reply(query, key, {"ok": False, "error": params.reason})
+                else:
+                    self._reply(query, key, answer())
+            except Exception:
+                self._error(key)
+                self._reply(query, key, {"ok": False, "error": "internal error in the bridge"})
+
+        return handle
+
+    def _status(self) -> dict[str, Any]:
+        state = self._state
+        if state is None:
+            return {"ok": False, "error": "no state yet: the control loop has not started"}
+        return {"ok": True, **state_to_dict(state), "bridge": self.statistics()}
+
+    def _config(self) -> bytes:
+        return self._config_reply
+
+    def _on_client(self, sample: zenoh.Sample) -> None:
+        try:
+            name = str(sample.key_expr).rsplit("/", 1)[-1]
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.inbox.client_appeared(name)
+            else:
+                self.inbox.client_vanished(name)
+        except Exception:
+            self._error("client liveliness")
+
+    def _error(self, where: str) -> None:
+        self.counters["errors"] += 1
+        log.exception("motiond bridge: error in %s", where)
+
+    def statistics(self) -> dict[str, Any]:
+        """The bridge's counters and the clients present (the ``bridge`` field of status)."""
+        return {**self.counters, "clients": self.inbox.clients()}
+
+    # -- the publisher thread -----------------------------------------------------------------
+
+    def _publish_loop(self) -> None:
+        """State at ``state_rate_hz`` on absolute deadlines (only when a new one was offered),
+        events as soon as they are offered."""
+        period = self._period
+        deadline = time.monotonic() + period
+        published: StateSnapshot | None = None
+        while not self._stopping:
+            remaining = deadline - time.monotonic()
+            if remaining > 0.0:
+                self._wake.wait(remaining)
+            self._wake.clear()
+            try:
+                self._flush_events()
+                now = time.monotonic()
+                if now >= deadline:
+                    state = self._state
+                    if state is not None and state is not published:
+                        self._state_pub.put(state_to_json(state))
+                        self.counters["states_published"] += 1
+                        published = state
+                    deadline += period
+                    if deadline < now:  # late by more than a period: no burst to catch up
+                        deadline = now + period
+            except Exception:
+                self._error("publisher")
+        try:
+            self._flush_events()
+        except Exception:  # pragma: no cover - session trouble at shutdown
+            self._error("publisher")
+
+    def _flush_events(self) -> None:
+        while True:
+            try:
+                event = self._events.popleft()
+            except IndexError:
+                return
+            self._event_pub.put(event_to_json(event))
+            self.counters["events_published"] += 1

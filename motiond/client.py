@@ -1,0 +1,240 @@
+"""A Python client of the daemon's Zenoh interface (SPEC §5).
+
+Connects in peer mode to the daemon's endpoint (no router, no scouting, listening nowhere),
+calls its services, streams pose commands and subscribes to its state and events. Poses are
+neutral-relative ``[x, y, z, roll, pitch, yaw]`` (m, rad); payloads are JSON in SI units.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import zenoh
+
+from motiond.protocol import CLIENT_NAME
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+#: s to wait for a service's reply; above the daemon's own 1 s wait for the loop (+0.5 s for
+#: the client token at engage)
+DEFAULT_TIMEOUT = 3.0
+JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+class ClientError(Exception):
+    """A request that failed: the daemon's error text, a timeout, or no daemon at all."""
+
+
+def client_config(endpoint: str) -> dict[str, Any]:
+    """The client's Zenoh session config: peer mode, connect to ``endpoint`` only.
+
+    ``exit_on_failure`` makes opening fail at once when nobody listens there; a 1 s lease
+    lets the daemon see a frozen (SIGSTOPped) client lose its liveliness token within ~1 s
+    instead of Zenoh's default 10 s.
+    """
+    return {
+        "mode": "peer",
+        "connect": {"endpoints": [endpoint], "exit_on_failure": True, "timeout_ms": 1000},
+        "listen": {"endpoints": []},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": {"link": {"tx": {"lease": 1000}}},
+    }
+
+
+def _decode(payload: bytes) -> Any:
+    try:
+        return json.loads(payload)
+    except ValueError:
+        return None
+
+
+class Client:
+    """A connection to one daemon; a context manager (the session closes on leaving it).
+
+    ``endpoint``: the daemon's Zenoh endpoint; ``prefix``: its key prefix; ``name``: the
+    client name :meth:`engage` uses when given none (1-64 of ``A-Z a-z 0-9 _ -``);
+    ``timeout``: s to wait for a reply. Raises :class:`ClientError` when nothing listens at
+    ``endpoint`` or no daemon with this prefix is alive there.
+    """
+
+    def __init__(
+        self,
+        endpoint: str = DEFAULT_ENDPOINT,
+        prefix: str = "motiond",
+        name: str | None = None,
+        *,
+        timeout: float = DEFAULT_TIMEOUT,
+    ) -> None:
+        if name is not None:
+            _check_name(name)
+        self.endpoint = endpoint
+        self.prefix = prefix
+        self.name = name
+        self.timeout = timeout
+        self._token: Any = None
+        self._token_name: str | None = None
+        self._subscribers: list[Any] = []
+        self._seq = time.time_ns() // 1000  # µs: a restarted client starts above its last seq
+        try:
+            self._session = zenoh.open(zenoh.Config.from_json5(json.dumps(client_config(endpoint))))
+        except zenoh.ZError as exc:
+            raise ClientError(
+                f"cannot connect to {endpoint} (is motiond running there?): {_first_line(exc)}"
+            ) from None
+        try:
+            alive = [
+                reply
+                for reply in self._session.liveliness().get(f"{prefix}/alive", timeout=timeout)
+                if reply.ok is not None
+            ]
+            if not alive:
+                raise ClientError(f"no motiond with prefix {prefix!r} is alive at {endpoint}")
+            self._pose_pub = self._session.declare_publisher(
+                f"{prefix}/cmd/pose", encoding=JSON, express=True
+            )
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        """Undeclare the token and subscribers and close the session (idempotent)."""
+        session = getattr(self, "_session", None)
+        if session is None:
+            return
+        self._session = None  # type: ignore[assignment]
+        for entity in [*self._subscribers, self._token]:
+            if entity is not None:
+                with contextlib.suppress(zenoh.ZError):  # gone with the session
+                    entity.undeclare()
+        self._subscribers.clear()
+        self._token = None
+        session.close()
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- services ---------------------------------------------------------------------------
+
+    def call(self, key: str, payload: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Query ``{prefix}/{key}`` and return its reply; ClientError unless ``ok`` is true."""
+        data = None if payload is None else json.dumps(payload).encode()
+        selector = f"{self.prefix}/{key}"
+        try:
+            replies = list(
+                self._session.get(selector, payload=data, encoding=JSON, timeout=self.timeout)
+            )
+        except zenoh.ZError as exc:
+            raise ClientError(f"{selector}: {_first_line(exc)}") from None
+        for reply in replies:
+            if reply.ok is None:
+                error = reply.err.payload.to_string() if reply.err is not None else "error"
+                raise ClientError(f"{selector}: {error}")
+            answer = _decode(reply.ok.payload.to_bytes())
+            if not isinstance(answer, dict):
+                raise ClientError(f"{selector}: the reply is not a JSON object")
+            if answer.get("ok") is not True:
+                raise ClientError(str(answer.get("error", f"{selector} failed")))
+            return answer
+        hint = (
+            " (sim/ services exist only on the simulated plant)" if key.startswith("sim/") else ""
+        )
+        raise ClientError(f"no reply from {selector} within {self.timeout:g} s{hint}")
+
+    def engage(self, name: str | None = None) -> dict[str, Any]:
+        """Engage; with a name (or the client's), first declare the liveliness token
+        ``{prefix}/clients/<name>`` that the daemon then watches."""
+        name = name if name is not None else self.name
+        if name is None:
+            return self.call("srv/engage")
+        _check_name(name)
+        if self._token_name != name:
+            if self._token is not None:
+                self._token.undeclare()
+            self._token = self._session.liveliness().declare_token(f"{self.prefix}/clients/{name}")
+            self._token_name = name
+        return self.call("srv/engage", {"client": name})
+
+    def park(self) -> dict[str, Any]:
+        """Move to the park (boarding) pose, then ``safe``."""
+        return self.call("srv/park")
+
+    def stop(self) -> dict[str, Any]:
+        """Stop in place (``holding``)."""
+        return self.call("srv/stop")
+
+    def reset(self) -> dict[str, Any]:
+        """Clear latched trips (succeeds only with every input healthy)."""
+        return self.call("srv/reset")
+
+    def status(self) -> dict[str, Any]:
+        """The latest state object (SPEC §5) plus ``ok`` and the bridge's counters."""
+        return self.call("srv/status")
+
+    def config(self) -> dict[str, Any]:
+        """The daemon's effective config, SI units: ``reply["config"]``."""
+        return self.call("srv/config")
+
+    def inject_fault(self, name: str, **params: Any) -> dict[str, Any]:
+        """Inject a fault of the simulated plant by name (``sim/fault``)."""
+        return self.call("sim/fault", {"fault": name, **params})
+
+    def clear_faults(self) -> dict[str, Any]:
+        """Clear the simulated plant's faults (``sim/clear``)."""
+        return self.call("sim/clear")
+
+    # -- streams ----------------------------------------------------------------------------
+
+    def send_pose(self, pose: Sequence[float], velocity: Sequence[float] | None = None) -> int:
+        """Send a neutral-relative pose (m, rad) and optionally its time derivative (m/s,
+        rad/s); with the next ``seq`` and ``stamp = time.time()``. Returns the seq."""
+        message: dict[str, Any] = {"pose": _six(pose, "pose")}
+        if velocity is not None:
+            message["velocity"] = _six(velocity, "velocity")
+        self._seq += 1
+        message["seq"] = self._seq
+        message["stamp"] = time.time()
+        self._pose_pub.put(json.dumps(message).encode())
+        return self._seq
+
+    def subscribe_state(self, callback: Callable[[dict[str, Any]], None]) -> None:
+        """Call ``callback(state)`` with each ``{prefix}/state`` object (on a zenoh thread)."""
+        self._subscribe(f"{self.prefix}/state", callback)
+
+    def subscribe_events(self, callback: Callable[[dict[str, Any]], None]) -> None:
+        """Call ``callback(event)`` with each ``{prefix}/events`` object (on a zenoh thread)."""
+        self._subscribe(f"{self.prefix}/events", callback)
+
+    def _subscribe(self, key: str, callback: Callable[[dict[str, Any]], None]) -> None:
+        def on_sample(sample: zenoh.Sample) -> None:
+            data = _decode(sample.payload.to_bytes())
+            if isinstance(data, dict):
+                callback(data)
+
+        self._subscribers.append(self._session.declare_subscriber(key, on_sample))
+
+
+def _check_name(name: str) -> None:
+    if not isinstance(name, str) or CLIENT_NAME.fullmatch(name) is None:
+        raise ValueError(f"client name {name!r}: use 1-64 characters of A-Z a-z 0-9 _ -")
+
+
+def _six(values: Sequence[float], what: str) -> list[float]:
+    out = [float(v) for v in values]
+    if len(out) != 6:
+        raise ValueError(f"{what}: expected 6 numbers, got {len(out)}")
+    if not all(math.isfinite(v) for v in out):
+        raise ValueError(f"{what}: every number must be finite")
+    return out
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    line = text[0] if text else type(exc).__name__
+    return line.split(" at /")[0]  # zenoh appends the Rust source location

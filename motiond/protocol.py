@@ -1,0 +1,454 @@
+"""The Zenoh wire protocol of SPEC §5, sans-I/O: payload bytes in, values or rejections out.
+
+Nothing here touches the network or a clock: the bridge (:mod:`motiond.bridge`) passes the
+payload and the receive time in and gets a :class:`PoseCommand` (or service parameters) or a
+:class:`Rejection` whose ``reason`` names the fault precisely. Parsers never raise, whatever
+the bytes. Poses are neutral-relative ``[x, y, z, roll, pitch, yaw]`` (m, rad, R = Rz Ry Rx,
+eq. 2.4); a pose velocity is the time derivative of that vector (m/s, rad/s of the angles).
+State and events go the other way as JSON (encoding ``application/json``, SI units).
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from motiond.config.schema import EnvelopeConfig
+
+Array = NDArray[np.float64]
+
+#: names of the pose vector's components, in order
+AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+#: modes a state object may report (SPEC §5)
+MODES = ("safe", "engaging", "engaged", "holding", "parking", "fault")
+#: event kinds (SPEC §5)
+EVENT_KINDS = frozenset({"mode", "trip", "reset", "clamp", "reject", "client_lost", "warning"})
+#: the services of ``{prefix}/srv/<name>`` and, on the simulated plant, ``{prefix}/sim/<name>``
+SERVICES = ("engage", "park", "stop", "reset", "status", "config")
+SIM_SERVICES = ("fault", "clear")
+#: largest pose-command payload accepted (bytes); a full command with 17-digit floats is ~400
+MAX_PAYLOAD = 4096
+#: a client name becomes the key expression ``{prefix}/clients/<NAME>``
+CLIENT_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+#: seq is an integer in [0, 2**63) so that every client language can hold it
+SEQ_LIMIT = 2**63
+
+_POSE_FIELDS = ("pose", "velocity", "seq", "stamp")
+_TYPE_NAMES = {
+    dict: "an object",
+    list: "a list",
+    str: "a string",
+    bool: "a boolean",
+    int: "an integer",
+    float: "a number",
+    type(None): "null",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class PoseCommand:
+    """An accepted pose command (SPEC §5).
+
+    ``pose``: neutral-relative ``[x, y, z, roll, pitch, yaw]`` (m, rad), read-only, shape (6,).
+    ``velocity``: its time derivative (m/s, rad/s), or None when the client gave none.
+    ``seq``: the client's sequence number, or None. ``stamp``: the client's wall clock (s since
+    the epoch), or None. ``received``: ``time.monotonic()`` when the bridge received it (s).
+    """
+
+    pose: Array
+    velocity: Array | None
+    seq: int | None
+    stamp: float | None
+    received: float
+
+
+@dataclass(frozen=True, slots=True)
+class Rejection:
+    """A message that is not executed: ``reason`` names the fault, ``values`` what caused it.
+
+    ``values`` holds JSON-safe values only (non-finite numbers become strings), so that it can
+    travel in a ``reject`` event as it is.
+    """
+
+    reason: str
+    values: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class FaultRequest:
+    """A ``sim/fault`` request: the fault's name and its parameters (checked by the plant)."""
+
+    name: str
+    params: dict[str, Any]
+
+
+def _kind(value: Any) -> str:
+    return _TYPE_NAMES.get(type(value), type(value).__name__)
+
+
+def _short(value: Any, limit: int = 40) -> str:
+    """``repr`` of a (possibly hostile) value, cut to ``limit`` characters."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _safe_number(value: float) -> float | str:
+    return value if math.isfinite(value) else str(value)
+
+
+def decode_object(
+    payload: bytes | None, *, allow_empty: bool = False
+) -> dict[str, Any] | Rejection:
+    """A payload that must be one JSON object; empty (or None) is ``{}`` when ``allow_empty``."""
+    if payload is None or len(payload) == 0 or payload.isspace():
+        if allow_empty:
+            return {}
+        return Rejection("payload is empty: expected a JSON object", {"size": 0})
+    if len(payload) > MAX_PAYLOAD:
+        return Rejection(
+            f"payload is {len(payload)} bytes, more than the {MAX_PAYLOAD} accepted",
+            {"size": len(payload), "limit": MAX_PAYLOAD},
+        )
+    try:
+        data = json.loads(payload)
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError and UnicodeDecodeError
+        return Rejection(f"payload is not JSON: {str(exc)[:120]}", {"size": len(payload)})
+    if not isinstance(data, dict):
+        return Rejection(f"payload: expected a JSON object, got {_kind(data)}", {})
+    return data
+
+
+def _unknown_fields(data: Mapping[str, Any], known: tuple[str, ...]) -> Rejection | None:
+    for key in data:
+        if key not in known:
+            close = difflib.get_close_matches(key, known, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            return Rejection(
+                f"unknown field {_short(key)}{hint}; expected {', '.join(known) or 'none'}",
+                {"field": key[:64]},
+            )
+    return None
+
+
+def _vector(
+    data: Mapping[str, Any], name: str, limits: tuple[float, float], units: tuple[str, str]
+) -> Array | Rejection:
+    """Six finite numbers, the first three within ±limits[0], the last three within ±limits[1]."""
+    raw = data[name]
+    if not isinstance(raw, list):
+        return Rejection(f"{name}: expected a list of 6 numbers, got {_kind(raw)}", {"field": name})
+    if len(raw) != 6:
+        return Rejection(
+            f"{name}: expected 6 numbers, got {len(raw)}", {"field": name, "length": len(raw)}
+        )
+    values: list[float] = []
+    for i, item in enumerate(raw):
+        if isinstance(item, bool) or not isinstance(item, (int, float)):
+            return Rejection(
+                f"{name}[{i}] ({AXES[i]}): expected a number, got {_kind(item)}",
+                {"field": name, "index": i},
+            )
+        try:
+            value = float(item)
+        except OverflowError:  # an integer beyond the float range
+            value = math.inf if item > 0 else -math.inf
+        if not math.isfinite(value):
+            return Rejection(
+                f"{name}[{i}] ({AXES[i]}): not finite",
+                {"field": name, "index": i, "value": str(value)},
+            )
+        limit = limits[1] if i >= 3 else limits[0]
+        if abs(value) > limit:
+            return _outside(name, i, value, limit, units[1] if i >= 3 else units[0])
+        values.append(value)
+    out = np.array(values)
+    out.setflags(write=False)
+    return out
+
+
+def _outside(name: str, i: int, value: float, limit: float, unit: str) -> Rejection:
+    degrees = ""
+    if i >= 3:
+        in_degrees = unit.replace("rad", "deg")
+        degrees = f" ({math.degrees(value):.4g} {in_degrees}, limit {math.degrees(limit):.4g})"
+    return Rejection(
+        f"{name}[{i}] ({AXES[i]}): {value:.6g} {unit} is outside the envelope "
+        f"±{limit:.3g} {unit}{degrees}",
+        {"field": name, "index": i, "value": value, "limit": limit, "unit": unit},
+    )
+
+
+def parse_pose_command(
+    payload: bytes, received: float, envelope: EnvelopeConfig, last_seq: int | None
+) -> PoseCommand | Rejection:
+    """A ``{prefix}/cmd/pose`` payload (SPEC §5) checked against the Table 1.2 envelope.
+
+    ``{"pose": [x, y, z, roll, pitch, yaw]}`` (neutral-relative, m and rad) with optional
+    ``"velocity"`` (6, m/s and rad/s of the angles), ``"seq"`` (an integer, strictly greater
+    than ``last_seq``, the last accepted one) and ``"stamp"`` (the client's wall clock, s).
+    Accepted when finite, of the right shape and types (booleans are not numbers) and inside
+    the envelope: |x|, |y|, |z| <= ``translation``, |angles| <= ``rotation``, velocity within
+    ``velocity`` / ``angular_velocity``. A command without ``seq`` is not ordered.
+    ``received`` is the receiver's ``time.monotonic()`` (s). Never raises.
+    """
+    data = decode_object(payload)
+    if isinstance(data, Rejection):
+        return data
+    unknown = _unknown_fields(data, _POSE_FIELDS)
+    if unknown is not None:
+        return unknown
+    if "pose" not in data:
+        return Rejection('pose: missing; expected {"pose": [x, y, z, roll, pitch, yaw]}', {})
+    pose = _vector(data, "pose", (envelope.translation, envelope.rotation), ("m", "rad"))
+    if isinstance(pose, Rejection):
+        return pose
+    velocity: Array | None = None
+    if data.get("velocity") is not None:
+        limits = (envelope.velocity, envelope.angular_velocity)
+        checked = _vector(data, "velocity", limits, ("m/s", "rad/s"))
+        if isinstance(checked, Rejection):
+            return checked
+        velocity = checked
+    stamp: float | None = None
+    raw_stamp = data.get("stamp")
+    if raw_stamp is not None:
+        if isinstance(raw_stamp, bool) or not isinstance(raw_stamp, (int, float)):
+            return Rejection(f"stamp: expected a number (s), got {_kind(raw_stamp)}", {})
+        try:
+            stamp = float(raw_stamp)
+        except OverflowError:
+            stamp = math.inf
+        if not math.isfinite(stamp):
+            return Rejection("stamp: not finite", {"value": str(stamp)})
+    seq: int | None = None
+    raw_seq = data.get("seq")
+    if raw_seq is not None:
+        if isinstance(raw_seq, bool) or not isinstance(raw_seq, int):
+            return Rejection(f"seq: expected an integer, got {_kind(raw_seq)}", {})
+        if not 0 <= raw_seq < SEQ_LIMIT:
+            return Rejection(
+                f"seq {_short(raw_seq, 24)} is outside 0 .. 2**63-1", {"seq": str(raw_seq)[:24]}
+            )
+        if last_seq is not None and raw_seq <= last_seq:
+            return Rejection(
+                f"seq {raw_seq} is not newer than {last_seq}",
+                {"seq": raw_seq, "last_seq": last_seq},
+            )
+        seq = raw_seq
+    return PoseCommand(pose, velocity, seq, stamp, received)
+
+
+def _no_parameters(data: Mapping[str, Any], service: str) -> Rejection | None:
+    for key in data:
+        return Rejection(
+            f"{service} takes no parameters, got field {_short(key)}", {"field": str(key)[:64]}
+        )
+    return None
+
+
+def parse_engage_request(payload: bytes | None) -> dict[str, Any] | Rejection:
+    """``srv/engage``: empty, ``{}`` or ``{"client": NAME}`` with NAME 1-64 of [A-Za-z0-9_-]."""
+    data = decode_object(payload, allow_empty=True)
+    if isinstance(data, Rejection):
+        return data
+    unknown = _unknown_fields(data, ("client",))
+    if unknown is not None:
+        return unknown
+    if "client" not in data or data["client"] is None:
+        return {}
+    name = data["client"]
+    if not isinstance(name, str) or CLIENT_NAME.fullmatch(name) is None:
+        return Rejection(
+            f"client: {_short(name)} is not a valid name: use 1-64 characters of A-Z a-z 0-9 _ -",
+            {"field": "client"},
+        )
+    return {"client": name}
+
+
+def parse_fault_request(payload: bytes | None) -> FaultRequest | Rejection:
+    """``sim/fault``: ``{"fault": NAME, ...params}``; the plant checks the name and parameters."""
+    data = decode_object(payload)
+    if isinstance(data, Rejection):
+        return data
+    name = data.get("fault")
+    if not isinstance(name, str) or not 0 < len(name) <= 64:
+        return Rejection(
+            f"fault: expected the fault's name (a string of 1-64 characters), got {_short(name)}",
+            {"field": "fault"},
+        )
+    params = {key: value for key, value in data.items() if key != "fault"}
+    return FaultRequest(name, params)
+
+
+def parse_service_request(service: str, payload: bytes | None) -> dict[str, Any] | Rejection:
+    """The parameters of a request to one of the loop's services, as a Request payload.
+
+    ``engage`` -> ``{}`` or ``{"client": NAME}``; ``sim_fault`` -> ``{"fault": NAME,
+    ...params}`` (as sent); ``park``, ``stop``, ``reset``, ``sim_clear`` (and the bridge's own
+    ``status`` and ``config``) take nothing: an empty payload or ``{}``.
+    """
+    if service == "engage":
+        return parse_engage_request(payload)
+    if service == "sim_fault":
+        fault = parse_fault_request(payload)
+        if isinstance(fault, Rejection):
+            return fault
+        return {"fault": fault.name, **fault.params}
+    data = decode_object(payload, allow_empty=True)
+    if isinstance(data, Rejection):
+        return data
+    return _no_parameters(data, service) or {}
+
+
+@dataclass(slots=True)
+class StateSnapshot:
+    """One cycle's state as published on ``{prefix}/state`` (SPEC §5).
+
+    Arrays of six are in actuator order 1-6 (SI units, angles in rad). ``t``: s, monotonic
+    since the daemon started; ``stamp``: wall clock, s since the epoch; ``pose``, ``setpoint``:
+    neutral-relative (m, rad); ``twist``: v then omega, base frame (m/s, rad/s); ``lengths``,
+    ``length_setpoints``: joint to joint (m); ``pressure_diff``: blind end minus rod end (Pa);
+    ``spool_command``, ``spool_feedback``: fraction of full stroke (-1..1); ``supply_pressure``
+    (Pa); ``fluid_temperature_c`` (°C); ``isolation``: valves energised; ``trips``: active trip
+    names; ``fk_iterations``; ``fk_residual`` (m); ``condition``: sigma_max / sigma_min;
+    ``loop``: ``rate_hz``, ``period_error_p99_s``, ``compute_p50_s``, ``overruns``.
+
+    Once offered to the bridge, a snapshot and its arrays are the bridge's: do not write into
+    them afterwards (the publisher thread serialises them later).
+    """
+
+    t: float
+    stamp: float
+    seq: int
+    mode: str
+    pose: Array
+    setpoint: Array
+    twist: Array
+    lengths: Array
+    length_setpoints: Array
+    pressure_diff: Array
+    spool_command: Array
+    spool_feedback: Array
+    supply_pressure: float
+    fluid_temperature_c: float
+    isolation: bool
+    trips: list[str]
+    fk_iterations: int
+    fk_residual: float
+    condition: float
+    loop: dict[str, float | int]
+
+
+#: the state object's fields, in the order they are published
+STATE_FIELDS = StateSnapshot.__match_args__
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """One ``{prefix}/events`` message: ``t`` (s, the daemon's monotonic clock since start),
+    ``kind`` (one of :data:`EVENT_KINDS`), ``reason`` (what happened, in words) and ``values``
+    (the values involved; published beside ``t``, ``kind`` and ``reason``, which win on a
+    clash of names)."""
+
+    t: float
+    kind: str
+    reason: str
+    values: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.kind not in EVENT_KINDS:
+            raise ValueError(f"event kind {self.kind!r}: expected one of {sorted(EVENT_KINDS)}")
+
+
+def _plain(value: Any) -> Any:
+    """``json.dumps`` default: numpy arrays and scalars, tuples, sets and enums as plain JSON."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (set, frozenset)):
+        return sorted(value, key=str)
+    return str(value)
+
+
+def _finite(value: Any) -> Any:
+    """A copy of a JSON-like value with non-finite floats replaced by None (JSON has no NaN)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, (np.ndarray, np.generic, set, frozenset)):
+        return _finite(_plain(value))
+    return value
+
+
+def to_json(data: Mapping[str, Any]) -> bytes:
+    """Compact JSON bytes; numpy values become lists and numbers, NaN and inf become null."""
+    try:
+        text = json.dumps(data, separators=(",", ":"), allow_nan=False, default=_plain)
+    except ValueError:  # a non-finite float somewhere: the slow path
+        text = json.dumps(_finite(data), separators=(",", ":"), allow_nan=False, default=_plain)
+    return text.encode()
+
+
+def state_to_dict(state: StateSnapshot) -> dict[str, Any]:
+    """The state object of SPEC §5 as plain Python values (lists for arrays)."""
+    return {
+        "t": float(state.t),
+        "stamp": float(state.stamp),
+        "seq": int(state.seq),
+        "mode": str(state.mode),
+        "pose": state.pose.tolist(),
+        "setpoint": state.setpoint.tolist(),
+        "twist": state.twist.tolist(),
+        "lengths": state.lengths.tolist(),
+        "length_setpoints": state.length_setpoints.tolist(),
+        "pressure_diff": state.pressure_diff.tolist(),
+        "spool_command": state.spool_command.tolist(),
+        "spool_feedback": state.spool_feedback.tolist(),
+        "supply_pressure": float(state.supply_pressure),
+        "fluid_temperature_c": float(state.fluid_temperature_c),
+        "isolation": bool(state.isolation),
+        "trips": [str(name) for name in state.trips],
+        "fk_iterations": int(state.fk_iterations),
+        "fk_residual": float(state.fk_residual),
+        "condition": float(state.condition),
+        "loop": dict(state.loop),
+    }
+
+
+def state_to_json(state: StateSnapshot) -> bytes:
+    """The ``{prefix}/state`` payload: compact JSON, non-finite numbers as null."""
+    return to_json(state_to_dict(state))
+
+
+def event_to_dict(event: Event) -> dict[str, Any]:
+    """The ``{prefix}/events`` object: ``t``, ``kind``, ``reason``, then the values involved."""
+    out: dict[str, Any] = {"t": float(event.t), "kind": event.kind, "reason": event.reason}
+    for key, value in event.values.items():
+        out.setdefault(key, value)
+    return out
+
+
+def event_to_json(event: Event) -> bytes:
+    """The ``{prefix}/events`` payload of one event: compact JSON, non-finite numbers as null."""
+    return to_json(event_to_dict(event))
+
+
+def rejection_event(t: float, rejection: Rejection, source: str, suppressed: int = 0) -> Event:
+    """The ``reject`` event of a message received on ``source`` (a key expression);
+    ``suppressed``: reject events not published so far because of their rate limit."""
+    values: dict[str, Any] = {"source": source, **rejection.values}
+    if suppressed:
+        values["suppressed_total"] = suppressed
+    return Event(t, "reject", f"{source}: {rejection.reason}", values)

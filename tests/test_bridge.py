@@ -1,0 +1,471 @@
+"""The Zenoh bridge and client (SPEC §5) over real Zenoh sessions on loopback.
+
+Every session listens or connects on 127.0.0.1 only, on a free port; every test closes its
+sessions (a callback-holding session left open hangs the interpreter at exit).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import zenoh
+
+import motiond.cli as cli
+from motiond.bridge import Bridge, BridgeError, Request, session_config, zenoh_config
+from motiond.client import Client, ClientError
+from motiond.config import load_config
+from motiond.config.schema import ZenohConfig
+from motiond.protocol import Event, StateSnapshot
+
+pytestmark = pytest.mark.timeout(30)
+
+CONFIG = load_config(None)
+SPEC_STATE_FIELDS = {
+    "t", "stamp", "seq", "mode", "pose", "setpoint", "twist", "lengths", "length_setpoints",
+    "pressure_diff", "spool_command", "spool_feedback", "supply_pressure",
+    "fluid_temperature_c", "isolation", "trips", "fk_iterations", "fk_residual", "condition",
+    "loop",
+}  # fmt: skip
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float = 3.0, what: str = "") -> float:
+    """Poll ``predicate`` until it holds; returns the time it took (s)."""
+    start = time.monotonic()
+    while not predicate():
+        if time.monotonic() - start > timeout:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.001)
+    return time.monotonic() - start
+
+
+def snapshot(seq: int = 1, mode: str = "safe") -> StateSnapshot:
+    six = np.linspace(0.0, 0.05, 6)
+    return StateSnapshot(
+        t=seq * 1e-3, stamp=time.time(), seq=seq, mode=mode, pose=six.copy(),
+        setpoint=six * 2.0, twist=np.zeros(6), lengths=np.full(6, 2.6),
+        length_setpoints=np.full(6, 2.61), pressure_diff=np.full(6, -6.5e6),
+        spool_command=np.full(6, 0.01), spool_feedback=np.full(6, 0.009),
+        supply_pressure=13.79e6, fluid_temperature_c=40.0, isolation=mode != "safe", trips=[],
+        fk_iterations=2, fk_residual=1e-11, condition=7.6,
+        loop={"rate_hz": 1000.0, "period_error_p99_s": 4e-5, "compute_p50_s": 1e-4, "overruns": 0},
+    )  # fmt: skip
+
+
+class FakeLoop:
+    """A test thread in the loop's seat: pops requests and answers them (echoing them)."""
+
+    def __init__(self, bridge: Bridge, answer: Callable[[Request], dict[str, Any]] | None = None):
+        self.bridge = bridge
+        self.answer = answer or (lambda r: {"ok": True, "kind": r.kind, "payload": r.payload})
+        self.requests: list[Request] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.0005):
+            request = self.bridge.inbox.pop_request()
+            if request is not None:
+                self.requests.append(request)
+                request.reply(self.answer(request))
+
+    def __enter__(self) -> FakeLoop:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+@pytest.fixture
+def endpoint() -> str:
+    return free_endpoint()
+
+
+@pytest.fixture
+def bridge(endpoint: str) -> Iterator[Bridge]:
+    with Bridge(CONFIG, listen=endpoint, sim_faults=True, reply_timeout=0.5) as b:
+        yield b
+
+
+@pytest.fixture
+def client(bridge: Bridge, endpoint: str) -> Iterator[Client]:
+    with Client(endpoint) as c:
+        yield c
+
+
+@pytest.fixture
+def raw(bridge: Bridge, endpoint: str) -> Iterator[zenoh.Session]:
+    """A plain Zenoh session, to send what the Client never would."""
+    conf = {
+        "mode": "peer",
+        "connect": {"endpoints": [endpoint], "exit_on_failure": True},
+        "listen": {"endpoints": []},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+    }
+    session = zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+    try:
+        yield session
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+
+
+def subscribed_events(bridge: Bridge, client: Client) -> list[dict[str, Any]]:
+    """Subscribe to events and wait until the bridge's events reach the subscriber."""
+    events: list[dict[str, Any]] = []
+    client.subscribe_events(events.append)
+
+    def probe_arrived() -> bool:
+        bridge.offer_event(Event(bridge.now(), "warning", "probe"))
+        return any(e["reason"] == "probe" for e in events)
+
+    wait_for(probe_arrived, what="the events subscription")
+    bridge.offer_event(Event(bridge.now(), "warning", "last probe"))  # events keep their order
+    wait_for(lambda: events[-1]["reason"] == "last probe", what="the last probe")
+    events.clear()
+    return events
+
+
+def get(session: zenoh.Session, key: str, payload: bytes | None) -> dict[str, Any]:
+    replies = list(session.get(key, payload=payload, timeout=3.0))
+    assert len(replies) == 1 and replies[0].ok is not None
+    answer: dict[str, Any] = json.loads(replies[0].ok.payload.to_bytes())
+    return answer
+
+
+# -- pose commands --------------------------------------------------------------------------
+
+
+def test_accepted_pose_reaches_the_inbox(bridge: Bridge, client: Client) -> None:
+    assert bridge.inbox.latest_pose() is None
+    pose = [0.1, -0.05, 0.2, math.radians(5), math.radians(-3), math.radians(10)]
+    velocity = [0.01, 0.0, -0.02, 0.0, 0.001, 0.0]
+    before = time.monotonic()
+    seq = client.send_pose(pose, velocity)
+    wait_for(lambda: bridge.inbox.latest_pose() is not None, what="the pose command")
+    command = bridge.inbox.latest_pose()
+    assert command is not None
+    assert command.pose.tolist() == pose  # JSON floats round-trip exactly
+    assert command.velocity is not None and command.velocity.tolist() == velocity
+    assert command.seq == seq
+    assert command.stamp is not None and abs(command.stamp - time.time()) < 1.0
+    assert before <= command.received <= time.monotonic()
+    assert bridge.counters["accepted"] == 1 and bridge.counters["rejected"] == 0
+
+
+HOSTILE = [
+    (b'{"pose": [0, 0, 0, 0, 0]}', "pose: expected 6 numbers, got 5"),
+    (
+        b'{"pose": [0, 0, 0, 0.9, 0, 0]}',
+        "pose[3] (roll): 0.9 rad is outside the envelope ±0.785 rad",
+    ),
+    (b'{"pose": [0,0,0,0,0,0], "velocity": [NaN,0,0,0,0,0]}', "velocity[0] (x): not finite"),
+    (b'{"posee": [0, 0, 0, 0, 0, 0]}', "unknown field 'posee'"),
+    (b"\x00\xff not json", "payload is not JSON"),
+    (b'{"pose": [0, 0, false, 0, 0, 0]}', "pose[2] (z): expected a number, got a boolean"),
+    (b'{"pose": [2, 0, 0, 0, 0, 0]}', "pose[0] (x): 2 m is outside the envelope ±1 m"),
+    (b"[" * 5000, "payload is 5000 bytes"),
+]
+
+
+def test_hostile_payloads_are_rejected_with_an_event_and_never_reach_the_inbox(
+    bridge: Bridge, client: Client, raw: zenoh.Session
+) -> None:
+    events = subscribed_events(bridge, client)
+    for payload, _ in HOSTILE:
+        raw.put("motiond/cmd/pose", payload)
+    wait_for(lambda: len(events) == len(HOSTILE), what="one reject event per payload")
+    assert bridge.inbox.latest_pose() is None
+    assert bridge.counters["rejected"] == len(HOSTILE) and bridge.counters["accepted"] == 0
+    for event, (_, expected) in zip(events, HOSTILE, strict=True):  # one publisher: in order
+        assert event["kind"] == "reject" and event["source"] == "motiond/cmd/pose"
+        assert expected in event["reason"], event["reason"]
+    raw.put("motiond/cmd/pose", b'{"pose": [0, 0, 0.1, 0, 0, 0]}')
+    wait_for(lambda: bridge.inbox.latest_pose() is not None, what="the valid command")
+    command = bridge.inbox.latest_pose()
+    assert command is not None and command.pose.tolist() == [0, 0, 0.1, 0, 0, 0]
+
+
+def test_a_reject_flood_is_counted_but_its_events_are_rate_limited(
+    bridge: Bridge, client: Client, raw: zenoh.Session
+) -> None:
+    events = subscribed_events(bridge, client)
+    for _ in range(60):
+        raw.put("motiond/cmd/pose", b'{"pose": []}')
+    wait_for(lambda: bridge.counters["rejected"] == 60, what="60 rejections")
+    bridge.offer_event(Event(bridge.now(), "warning", "last"))  # events are published in order
+    wait_for(lambda: any(e["reason"] == "last" for e in events), what="the marker event")
+    rejects = [e for e in events if e["kind"] == "reject"]
+    assert len(rejects) + bridge.counters["suppressed_events"] == 60
+    assert 1 <= len(rejects) <= 2 * 20  # 20 per second, and the flood may straddle a second
+
+
+def test_seq_orders_the_stream(bridge: Bridge, client: Client, raw: zenoh.Session) -> None:
+    events = subscribed_events(bridge, client)
+    for seq in (10, 5, 10, 11):
+        raw.put("motiond/cmd/pose", json.dumps({"pose": [0.0] * 6, "seq": seq}).encode())
+    wait_for(lambda: bridge.counters["accepted"] == 2 and len(events) == 2, what="4 commands")
+    command = bridge.inbox.latest_pose()
+    assert command is not None and command.seq == 11
+    assert "seq 5 is not newer than 10" in events[0]["reason"]
+    assert "seq 10 is not newer than 10" in events[1]["reason"]
+
+
+# -- services -------------------------------------------------------------------------------
+
+
+def test_request_round_trip_through_the_loop(bridge: Bridge, client: Client) -> None:
+    with FakeLoop(bridge) as loop:
+        reply = client.engage("seat-1")
+        assert reply == {"ok": True, "kind": "engage", "payload": {"client": "seat-1"}}
+        assert bridge.inbox.client_alive("seat-1")  # the token came before the request
+        assert client.park()["kind"] == "park"
+        assert client.stop()["kind"] == "stop"
+        assert client.reset()["kind"] == "reset"
+        fault = client.inject_fault("leak", actuator=3, rate=1e-5)
+        assert fault["payload"] == {"fault": "leak", "actuator": 3, "rate": 1e-5}
+        assert client.clear_faults()["kind"] == "sim_clear"
+    kinds = [r.kind for r in loop.requests]
+    assert kinds == ["engage", "park", "stop", "reset", "sim_fault", "sim_clear"]
+
+
+def test_the_loop_can_refuse(bridge: Bridge, client: Client) -> None:
+    refuse = FakeLoop(bridge, lambda r: {"ok": False, "error": "latched trip: chicken_switch"})
+    with refuse, pytest.raises(ClientError, match="latched trip: chicken_switch"):
+        client.reset()
+    malformed = FakeLoop(bridge, lambda r: {"answer": 42})  # not {"ok": ...}: not passed on
+    with malformed, pytest.raises(ClientError, match="malformed"):
+        client.park()
+
+
+def test_a_request_nobody_answers_times_out_and_is_dropped(bridge: Bridge, client: Client) -> None:
+    start = time.monotonic()
+    with pytest.raises(ClientError, match="daemon did not answer"):
+        client.park()
+    assert time.monotonic() - start >= bridge.reply_timeout
+    assert bridge.inbox.pop_request() is None  # expired: a late loop never executes it
+
+
+def test_bad_service_payloads_are_rejected(
+    bridge: Bridge, client: Client, raw: zenoh.Session
+) -> None:
+    events = subscribed_events(bridge, client)
+    answer = get(raw, "motiond/srv/park", b'{"now": true}')
+    assert answer == {"ok": False, "error": "park takes no parameters, got field 'now'"}
+    answer = get(raw, "motiond/srv/engage", b'{"client": "a/b"}')
+    assert answer["ok"] is False and "not a valid name" in answer["error"]
+    wait_for(lambda: len(events) == 2, what="two reject events")
+    assert [e["source"] for e in events] == ["motiond/srv/park", "motiond/srv/engage"]
+    assert bridge.inbox.pop_request() is None
+
+
+def test_engage_with_a_name_needs_that_clients_token(bridge: Bridge, client: Client) -> None:
+    loop = FakeLoop(bridge)
+    with loop, pytest.raises(ClientError, match="no liveliness token motiond/clients/ghost"):
+        client.call("srv/engage", {"client": "ghost"})
+    assert loop.requests == []
+
+
+def test_status_and_config_are_answered_without_the_loop(bridge: Bridge, client: Client) -> None:
+    with pytest.raises(ClientError, match="no state yet"):
+        client.status()
+    state = snapshot(seq=7, mode="engaged")
+    bridge.offer_state(state)
+    status = client.status()
+    assert status["ok"] is True and set(status) >= SPEC_STATE_FIELDS
+    assert (status["seq"], status["mode"], status["isolation"]) == (7, "engaged", True)
+    assert status["pose"] == state.pose.tolist()
+    assert status["bridge"]["clients"] == []
+    config = client.config()["config"]
+    assert config["zenoh"]["prefix"] == "motiond"
+    assert config["envelope"]["rotation"] == pytest.approx(math.radians(45.0))
+    assert config["power_unit"]["supply_pressure"] == pytest.approx(2000 * 6894.757, rel=1e-6)
+
+
+# -- liveliness -----------------------------------------------------------------------------
+
+CHILD = """
+import sys
+from motiond.client import Client
+with Client(sys.argv[1], name="kid") as client:
+    client.engage()
+    print("engaged", flush=True)
+    sys.stdin.read()
+"""
+
+
+def test_a_killed_client_loses_its_token_within_a_second(bridge: Bridge, endpoint: str) -> None:
+    with FakeLoop(bridge) as loop:
+        child = subprocess.Popen(
+            [sys.executable, "-c", CHILD, endpoint],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+        )
+        try:
+            assert child.stdout is not None
+            line = child.stdout.readline()
+            assert line == b"engaged\n", child.stderr.read() if child.stderr else line
+            assert bridge.inbox.client_alive("kid")
+            assert [(r.kind, r.payload) for r in loop.requests] == [("engage", {"client": "kid"})]
+            os.kill(child.pid, signal.SIGKILL)
+            lost = wait_for(lambda: not bridge.inbox.client_alive("kid"), 1.0, "the token to go")
+        finally:
+            child.kill()
+            child.wait()
+    assert lost < 1.0
+
+
+def test_a_closed_client_loses_its_token(bridge: Bridge, endpoint: str) -> None:
+    with FakeLoop(bridge), Client(endpoint, name="brief") as client:
+        client.engage()
+        assert bridge.inbox.client_alive("brief")
+    wait_for(lambda: not bridge.inbox.client_alive("brief"), 1.0, "the token to go")
+
+
+# -- state and events out -------------------------------------------------------------------
+
+
+def test_state_is_published_at_the_configured_rate(endpoint: str) -> None:
+    config = dataclasses.replace(
+        CONFIG, zenoh=dataclasses.replace(CONFIG.zenoh, state_rate_hz=50.0)
+    )
+    received: list[tuple[float, dict[str, Any]]] = []
+    stop = threading.Event()
+    with Bridge(config, listen=endpoint) as bridge, Client(endpoint) as client:
+
+        def feed() -> None:  # the loop offers a new snapshot every cycle (1 kHz here)
+            seq = 0
+            while not stop.wait(0.001):
+                seq += 1
+                bridge.offer_state(snapshot(seq))
+
+        feeder = threading.Thread(target=feed, daemon=True)
+        feeder.start()
+        try:
+            client.subscribe_state(lambda s: received.append((time.monotonic(), s)))
+            wait_for(lambda: len(received) >= 2, what="the first states")
+            del received[:]
+            wait_for(lambda: len(received) >= 41, timeout=5.0, what="41 states")
+        finally:
+            stop.set()
+            feeder.join()
+    times = [t for t, _ in received[:41]]
+    rate = 40 / (times[-1] - times[0])
+    assert 40.0 < rate < 60.0, f"{rate:.1f} Hz"
+    seqs = [s["seq"] for _, s in received]
+    assert all(b > a for a, b in itertools.pairwise(seqs))  # only new states
+    for _, state in received:
+        assert set(state) == SPEC_STATE_FIELDS
+        assert len(state["pose"]) == 6 and isinstance(state["isolation"], bool)
+        assert abs(state["stamp"] - time.time()) < 5.0
+
+
+def test_events_are_published_with_their_values(bridge: Bridge, client: Client) -> None:
+    events = subscribed_events(bridge, client)
+    bridge.offer_event(
+        Event(3.5, "trip", "actuator 2 limit switch", {"actuator": 2, "lengths": np.full(6, 2.5)})
+    )
+    wait_for(lambda: len(events) == 1, what="the trip event")
+    assert events[0] == {
+        "t": 3.5,
+        "kind": "trip",
+        "reason": "actuator 2 limit switch",
+        "actuator": 2,
+        "lengths": [2.5] * 6,
+    }
+
+
+# -- sessions, config -----------------------------------------------------------------------
+
+
+def test_sessions_are_closed_on_exceptions_and_the_port_is_free_again(endpoint: str) -> None:
+    with pytest.raises(RuntimeError, match="boom"), Bridge(CONFIG, listen=endpoint):
+        raise RuntimeError("boom")
+    with Bridge(CONFIG, listen=endpoint) as again:  # binds the same port
+        with pytest.raises(BridgeError, match="cannot open Zenoh on"):
+            Bridge(CONFIG, listen=endpoint)
+        assert again.inbox.latest_pose() is None
+
+
+def test_zenoh_config_layers() -> None:
+    zcfg = ZenohConfig(
+        listen="tcp/127.0.0.1:7000",
+        session={"transport": {"link": {"tx": {"lease": 1000}}}, "listen": {"timeout_ms": 0}},
+    )
+    merged = session_config(zcfg)
+    assert merged["mode"] == "peer" and merged["listen"]["endpoints"] == ["tcp/127.0.0.1:7000"]
+    assert merged["listen"]["timeout_ms"] == 0  # merged, not replaced
+    assert merged["transport"]["link"]["tx"]["lease"] == 1000
+    assert session_config(zcfg, "tcp/127.0.0.1:7001")["listen"]["endpoints"] == [
+        "tcp/127.0.0.1:7001"
+    ]
+    built = zenoh_config(zcfg, "tcp/127.0.0.1:7001")
+    assert json.loads(built.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(built.get_json("scouting/gossip/enabled")) is False
+    assert json.loads(built.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7001"]
+    with pytest.raises(BridgeError, match="unknown field `trnasport`"):
+        zenoh_config(ZenohConfig(session={"trnasport": {}}))
+
+
+def test_a_client_with_nobody_to_talk_to_says_so(endpoint: str) -> None:
+    with pytest.raises(ClientError, match="cannot connect to"):
+        Client(endpoint)
+    with Bridge(CONFIG, listen=endpoint), pytest.raises(ClientError, match="no motiond"):
+        Client(endpoint, prefix="elsewhere")
+
+
+# -- the command line -----------------------------------------------------------------------
+
+
+def run_cli(monkeypatch: pytest.MonkeyPatch, *argv: str) -> int:
+    monkeypatch.setattr(cli, "COMMAND_MODULES", ("motiond.commands.client_cmd",))
+    return cli.main(["client", *argv])
+
+
+def test_cli(
+    bridge: Bridge,
+    endpoint: str,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    with FakeLoop(bridge) as loop:
+        assert run_cli(monkeypatch, "engage", "--connect", endpoint, "--json") == 0
+        assert json.loads(capsys.readouterr().out)["kind"] == "engage"
+        argv = ["fault", "leak", "actuator=3", "where=rod", "--connect", endpoint]
+        assert run_cli(monkeypatch, *argv) == 0
+        assert capsys.readouterr().out == "fault leak: injected\n"
+        argv = ["pose", "0", "0", "0.1", "0", "0", "10", "--rate", "50", "--duration", "0.2"]
+        assert run_cli(monkeypatch, *argv, "--connect", endpoint) == 0
+        assert capsys.readouterr().out.endswith(" pose commands\n")
+    assert loop.requests[1].payload == {"fault": "leak", "actuator": 3, "where": "rod"}
+    command = bridge.inbox.latest_pose()
+    assert command is not None
+    assert np.allclose(command.pose, [0, 0, 0.1, 0, 0, math.radians(10)], rtol=0, atol=1e-12)
+    assert 5 <= bridge.counters["accepted"] <= 12  # 0.2 s at 50 Hz
+    bridge.offer_state(snapshot(seq=3, mode="holding"))
+    assert run_cli(monkeypatch, "status", "--connect", endpoint, "--json") == 0
+    assert json.loads(capsys.readouterr().out)["mode"] == "holding"
+    assert run_cli(monkeypatch, "park", "--connect", free_endpoint()) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("motiond client: error: cannot connect") and err.count("\n") == 1
