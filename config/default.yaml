@@ -35,6 +35,13 @@ actuators:
   force_limit: 4000.0             # N (Table 3.5)
   speed_limit: 1.5                # m/s
   acceleration_limit: 11.0        # m/s^2
+  # the plant's stroke ends (assumptions, docs/plant.md)
+  cushion_length_mm: 25.0         # cushion spear at each stroke end (§3.4.3)
+  cushion_bleed_area: 1.5e-5      # m^2, cushion orifice at the very end of the stroke
+  stop_stiffness: 2.0e7           # N/m, hard stops
+  stop_damping: 3.0e4             # N s/m, hard stops
+  home_orifice_area: 1.5e-6       # m^2: home valve extends at ~0.1 m/s at 2000 psi (§3.4.3)
+  limit_switch_margin_mm: 5.0     # rod-end limit switches this far inside each stroke end
 
 fluid:
   bulk_modulus_mpa: 900.0         # Table 4.7
@@ -48,6 +55,7 @@ valve:
   natural_frequency: 100.0        # Hz, 2nd-order spool dynamics (§3.3)
   damping: 0.7
   full_stroke_time: 0.010         # s, rate limit: 0 -> full stroke
+  laminar_pressure: 5.0e4         # Pa: the orifice law turns linear below this drop (plant numerics)
 
 power_unit:
   supply_pressure_psi: 2000.0     # Table 4.7 (2500 psi design maximum)
@@ -58,6 +66,37 @@ power_unit:
   accumulator_precharge_psi: 1000.0   # assumption
   polytropic_index: 1.4               # assumption
   relief_pressure_psi: 2300.0         # assumption
+  relief_gain: 2.75e-9                # m^3/(s Pa) above the relief pressure
+  compensator_band_psi: 50.0          # pump compensator: full flow to zero over this band
+  line_volume_l: 5.0                  # supply lines and manifolds (fluid compliance)
+  reservoir_fluid_gal: 80.0           # in the 90 gal reservoir
+  level_switch_volume_gal: 60.0       # level switch closes below this
+  initial_temperature_c: 35.0
+  temperature_switch_c: 60.0          # fluid temperature switch
+  cooler_on_c: 45.0                   # water-cooled heat exchanger opens
+  cooling_water_c: 15.0
+  cooler_conductance: 500.0           # W/K
+  heat_capacity: 5.5e5                # J/K, fluid and tank
+  idle_heat: 1500.0                   # W, pump losses at idle
+  filter_clogged_drop_psi: 150.0      # pressure drop of a fully clogged filter
+  filter_switch_drop_psi: 50.0        # filter switch closes at this drop
+  pilot_filter_switch_clog: 0.5       # pilot filter switch at this clogging fraction
+
+sensors:                          # as the DAQ sees them (the simulated plant)
+  length_resolution: 5.0e-6       # m (<= 25 um, SPEC §6)
+  length_noise: 2.0e-6            # m, standard deviation
+  length_period: 0.001            # s, transducer update period
+  pressure_noise: 1.0e4           # Pa, differential pressure, standard deviation
+  pressure_resolution: 1.0e3      # Pa
+  supply_noise: 2.0e4             # Pa
+  spool_noise: 0.002              # fraction of full stroke
+  temperature_noise: 0.05         # K
+  limit_chain_reach: 1.1          # m from neutral on any axis pulls the platform limit chain
+
+plant:                            # integration of the simulated plant
+  seed: 0                         # sensor noise is seeded: a run is repeatable
+  substep_safety: 1.0             # RK4 step x fastest rate
+  max_substeps: 400               # per control period
 
 envelope:                         # Table 1.2, per axis, neutral-relative
   translation: 1.0                # m

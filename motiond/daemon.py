@@ -87,7 +87,8 @@ class Daemon:
         self.log = configure_logging(sys.stderr.isatty())
         self.controller = Controller(config)
         self.driver = open_driver(config.driver.name, config, **config.driver.options)
-        self.stats = LoopStats(size=max(int(config.loop.rate_hz * 10), 1000))
+        # the last 70 s of cycles, so a 60 s benchmark run is summarised whole
+        self.stats = LoopStats(size=max(int(config.loop.rate_hz * 70), 1000))
         self.demo: Demo | None = demo_named(options.demo, config) if options.demo else None
         self.notifier = _Notifier()
         self._stop_requested = threading.Event()
@@ -102,6 +103,7 @@ class Daemon:
         self._deadline: float | None = None
         self._shutdown_started: float | None = None
         self._last_watchdog = 0.0
+        self._loop_summary: dict[str, Any] = {}
 
     # --- signal handling -----------------------------------------------------------------
 
@@ -205,19 +207,26 @@ class Daemon:
             return at_rest or now - self._shutdown_started > SHUTDOWN_PARK_TIMEOUT
         if self._deadline is not None and now >= self._deadline:
             self._stop_requested.set()
-        return bool(self.demo is not None and self.demo.finished and mode in (Mode.SAFE, Mode.FAULT))
+        return bool(
+            self.demo is not None and self.demo.finished and mode in (Mode.SAFE, Mode.FAULT)
+        )
 
     # --- the side thread -----------------------------------------------------------------
 
     def _side(self, done: threading.Event) -> None:
         tty = self.options.status_line and sys.stdout.isatty()
         last_status = 0.0
+        last_summary = 0.0
         while not done.wait(0.05):
+            now = time.monotonic()
+            if now - last_summary >= 1.0:  # percentiles here, off the loop's thread
+                last_summary = now
+                rate = self.config.loop.rate_hz
+                self._loop_summary = self.stats.summary(rate, last=int(rate * 10))
             while self._side_events:
                 ev = self._side_events.popleft()
                 self.log.info(ev.kind, reason=ev.reason, t=round(ev.t, 4), **ev.values)
             snap = self._latest_state
-            now = time.monotonic()
             if tty and snap is not None and now - last_status > 0.2:
                 last_status = now
                 p = snap.pose
@@ -230,6 +239,9 @@ class Daemon:
                     f"{loop.get('compute_p50_s', 0) * 1e6:4.0f} us overruns {loop.get('overruns', 0)}  "
                 )
                 sys.stdout.flush()
+        while self._side_events:  # what the last cycles left
+            ev = self._side_events.popleft()
+            self.log.info(ev.kind, reason=ev.reason, t=round(ev.t, 4), **ev.values)
         if tty:
             sys.stdout.write("\n")
 
@@ -240,7 +252,7 @@ class Daemon:
 
         cfg = self.config
         period = 1.0 / cfg.loop.rate_hz
-        self._loop_summary: dict[str, Any] = self.stats.summary(cfg.loop.rate_hz)
+        self._loop_summary = self.stats.summary(cfg.loop.rate_hz)
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         done = threading.Event()
         side = threading.Thread(target=self._side, args=(done,), name="motiond-side", daemon=True)
@@ -269,8 +281,6 @@ class Daemon:
                         self.log.warning("realtime", reason=warning)
 
                     def cycle(now: float, overran: bool) -> float | None:
-                        if self._cycle % int(cfg.loop.rate_hz) == 0:
-                            self._loop_summary = self.stats.summary(cfg.loop.rate_hz)
                         return self._cycle_once(now, overran, bridge)
 
                     run_fixed_rate(cycle, period, self.stats)

@@ -50,8 +50,8 @@ class LoopStats:
         if overran:
             self.overruns += 1
 
-    def summary(self, rate_hz: float) -> dict[str, Any]:
-        """Percentiles over the buffered cycles (s): computed off the hot path."""
+    def summary(self, rate_hz: float, last: int | None = None) -> dict[str, Any]:
+        """Percentiles over the buffered cycles, or the ``last`` N of them (s); off the hot path."""
         n = min(self.cycles, self.size)
         if n == 0:
             return {
@@ -60,8 +60,13 @@ class LoopStats:
                 "compute_p50_s": 0.0,
                 "overruns": 0,
             }
-        err = np.abs(self.period_error[:n])
-        comp = self.compute[:n]
+        if last is not None and last < n:
+            end = self.cycles % self.size
+            idx = np.arange(end - last, end) % self.size
+            err, comp = np.abs(self.period_error[idx]), self.compute[idx]
+        else:
+            err = np.abs(self.period_error[:n])
+            comp = self.compute[:n]
         p = np.percentile(err, [50, 99, 99.9])
         return {
             "rate_hz": rate_hz,

@@ -226,3 +226,12 @@ def test_any_document_loads_or_raises_config_error(doc: dict[str, Any]) -> None:
         config_from_mapping(doc)
     except ConfigError as exc:
         assert str(exc)
+
+
+def test_exponent_floats_are_numbers(tmp_path: Path) -> None:
+    """PyYAML reads ``2.0e7`` as a string (YAML 1.1); the loader reads it as YAML 1.2 does."""
+    path = tmp_path / "exp.yaml"
+    path.write_text("actuators:\n  stop_stiffness: 2.0e7\n  cushion_bleed_area: 15e-6\n")
+    config = load_config(path)
+    assert config.actuators.stop_stiffness == 2.0e7
+    assert config.actuators.cushion_bleed_area == pytest.approx(1.5e-5)

@@ -172,7 +172,9 @@ def test_pump_failure_parks_then_latches() -> None:
     assert ls.run_until(lambda s: s.controller.mode == Mode.PARKING, 30.0, source=still)
     trips = [e for e in ls.recording.events if e[1] == "trip"]
     assert [e[3]["name"] for e in trips] == ["supply_pressure_low"]
-    assert ls.driver.plant.state.supply_pressure < CONFIG.limits.supply_pressure_low
+    # the trip reads the noisy transducer: the true pressure is within a few sigma of the limit
+    noise = CONFIG.sensors.supply_noise
+    assert ls.driver.plant.state.supply_pressure < CONFIG.limits.supply_pressure_low + 4 * noise
     assert ls.run_until(lambda s: s.controller.mode == Mode.FAULT, 30.0)
     assert ls.t > injected
     pose = ls.driver.plant.state.relative_pose

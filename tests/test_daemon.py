@@ -1,0 +1,245 @@
+"""The daemon as a subprocess (sim driver, Zenoh peer on a free loopback port) and real clients.
+
+Waits are polls against deadlines on what the daemon publishes, never fixed sleeps.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+
+from motiond.client import Client, client_config
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "tests" / "configs" / "daemon.yaml"
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Daemon:
+    """``motiond run`` in a subprocess, with its log."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.log = tmp / "daemon.log"
+        self._log = self.log.open("wb")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "motiond.cli", "run", "--config", str(CONFIG), "--listen", self.endpoint],
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            cwd=ROOT,
+        )
+
+    def events(self) -> list[dict[str, Any]]:
+        out = []
+        for line in self.log.read_text().splitlines():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                pass
+        return out
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            return self.proc.wait(timeout=60)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+            self._log.close()
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def wait_until_up(d: Daemon, timeout: float = 30.0) -> None:
+    """Poll until the daemon answers ``status`` (connecting fails until it listens)."""
+
+    def up() -> bool:
+        assert d.proc.poll() is None, d.log.read_text()
+        try:
+            with Client(d.endpoint, timeout=1.0) as c:
+                return bool(c.status().get("ok"))
+        except Exception:
+            return False
+
+    wait_for(up, timeout, "the daemon to answer status")
+
+
+@pytest.fixture
+def daemon(tmp_path: Path) -> Iterator[Daemon]:
+    d = Daemon(tmp_path)
+    try:
+        wait_until_up(d)
+        yield d
+    finally:
+        code = d.stop()
+        assert code == 0, d.log.read_text()[-3000:]
+
+
+def mode_of(client: Client) -> str:
+    return str(client.status()["mode"])
+
+
+class Streamer:
+    """Streams a pose at a rate from a thread, like `motiond client pose`."""
+
+    def __init__(self, client: Client, pose: list[float], rate: float = 100.0) -> None:
+        self.client, self.pose, self.period = client, pose, 1.0 / rate
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            self.client.send_pose(self.pose)
+            next_t += self.period
+            self._stop.wait(max(next_t - time.monotonic(), 0.0))
+
+    def __enter__(self) -> Streamer:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+
+def test_comes_up_safe_and_parks_on_request(daemon: Daemon) -> None:
+    with Client(daemon.endpoint) as c:
+        status = c.status()
+        assert status["mode"] == "safe"
+        assert status["isolation"] is False
+        c.engage("pytest")
+        wait_for(lambda: mode_of(c) == "engaged", 20.0, "engaged")
+        target = [0.05, 0.0, -0.02, 0.0, 0.0, math.radians(2.0)]
+        with Streamer(c, target):
+            def reached() -> bool:
+                pose = c.status()["pose"]
+                return all(abs(p - q) < 0.002 for p, q in zip(pose, target, strict=True))
+            wait_for(reached, 10.0, "the commanded pose")
+            assert mode_of(c) == "engaged"
+        c.park()
+        wait_for(lambda: mode_of(c) == "safe", 30.0, "parked and safe")
+        pose = c.status()["pose"]
+        assert pose[2] == pytest.approx(-0.5, abs=0.005)
+
+
+def test_hostile_commands_are_rejected_and_never_move_the_platform(daemon: Daemon) -> None:
+    events: list[dict[str, Any]] = []
+    with Client(daemon.endpoint) as c:
+        c.subscribe_events(events.append)
+        c.engage("pytest")
+        wait_for(lambda: mode_of(c) == "engaged", 20.0, "engaged")
+        before = c.status()["pose"]
+        session = zenoh.open(zenoh.Config.from_json5(json.dumps(client_config(daemon.endpoint))))
+        try:
+            hostile = [
+                b"not json",
+                b"{}",
+                b'{"pose": [0, 0, 0]}',
+                b'{"pose": [0.5, 0, 0, 0, 0, "x"]}',
+                b'{"pose": [NaN, 0, 0, 0, 0, 0]}',
+                b'{"pose": [5, 0, 0, 0, 0, 0]}',
+                b'{"pose": [0, 0, 0, 2.0, 0, 0]}',
+                b'{"pose": [0.1, 0, 0, 0, 0, 0], "velocity": [9, 0, 0, 0, 0, 0]}',
+                b'{"pose": [0.1, 0, 0, 0, 0, 0], "posee": 1}',
+                b"\xff\xfe" * 100,
+            ]
+            for payload in hostile:
+                session.put("motiond/cmd/pose", payload)
+            wait_for(lambda: sum(e.get("kind") == "reject" for e in events) >= len(hostile), 5.0, "rejections")
+        finally:
+            session.close()
+        reasons = [e["reason"] for e in events if e.get("kind") == "reject"]
+        assert any("JSON" in r for r in reasons)
+        assert any("envelope" in r for r in reasons)
+        after = c.status()
+        assert after["mode"] in ("engaged", "holding")  # the loop goes on; staleness may hold it
+        assert all(abs(a - b) < 0.002 for a, b in zip(after["pose"], before, strict=True))
+        c.park()
+        wait_for(lambda: mode_of(c) == "safe", 30.0, "safe")
+
+
+def test_stale_stream_holds_then_parks(daemon: Daemon) -> None:
+    with Client(daemon.endpoint) as c:
+        c.engage("pytest")
+        wait_for(lambda: mode_of(c) == "engaged", 20.0, "engaged")
+        c.send_pose([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        wait_for(lambda: mode_of(c) == "holding", 2.0, "holding after the stream stopped")
+        wait_for(lambda: mode_of(c) == "parking", 5.0, "parking after 2 s of holding")
+        wait_for(lambda: mode_of(c) == "safe", 30.0, "safe")
+        assert c.status()["trips"] == []
+
+
+CLIENT_SCRIPT = """
+import sys, time
+from motiond.client import Client
+with Client(sys.argv[1]) as c:
+    c.engage("doomed")
+    print("engaged", flush=True)
+    while True:
+        c.send_pose([0.0] * 6)
+        time.sleep(0.01)
+"""
+
+
+def test_lost_client_makes_it_hold_then_park(daemon: Daemon) -> None:
+    events: list[dict[str, Any]] = []
+    with Client(daemon.endpoint) as c:
+        c.subscribe_events(events.append)
+        proc = subprocess.Popen([sys.executable, "-c", CLIENT_SCRIPT, daemon.endpoint], stdout=subprocess.PIPE, cwd=ROOT)
+        try:
+            assert proc.stdout is not None
+            assert proc.stdout.readline().strip() == b"engaged"
+            wait_for(lambda: mode_of(c) == "engaged", 20.0, "engaged by the other client")
+            os.kill(proc.pid, signal.SIGKILL)
+        finally:
+            proc.wait(timeout=10)
+        wait_for(lambda: any(e.get("kind") == "client_lost" for e in events), 3.0, "client_lost")
+        wait_for(lambda: mode_of(c) in ("holding", "parking"), 2.0, "holding")
+        wait_for(lambda: mode_of(c) == "safe", 40.0, "parked")
+
+
+def test_sigterm_parks_then_exits_zero(tmp_path: Path) -> None:
+    d = Daemon(tmp_path)
+    try:
+        wait_until_up(d)
+        with Client(d.endpoint) as c:
+            c.engage("pytest")
+            wait_for(lambda: mode_of(c) == "engaged", 20.0, "engaged")
+            with Streamer(c, [0.0] * 6):
+                d.proc.send_signal(signal.SIGTERM)
+                code = d.proc.wait(timeout=60)
+    finally:
+        code = d.stop()
+    assert code == 0
+    modes = [e.get("to") for e in d.events() if e.get("event") == "mode"]
+    assert modes[-2:] == ["parking", "safe"]
