@@ -1,0 +1,730 @@
+"""The pose trajectory generator of the control loop (SPEC §4 step 5, §5 ``cmd/pose``).
+
+Poses here are neutral-relative 6-vectors ``[x, y, z, roll, pitch, yaw]`` (m, rad, SPEC §1);
+each axis is planned in that space with ruckig's jerk-limited, time-optimal profiles under the
+per-axis limits of Table 1.2 (velocity, acceleration) and the trajectory jerk of SPEC §2. The
+generator is sans-I/O: the loop calls :meth:`TrajectoryGenerator.set_target` when a command
+arrives and :meth:`TrajectoryGenerator.step` once per period; nothing here reads a clock or
+logs. ``docs/trajectory.md`` has the reasoning and the measured figures.
+
+Streamed targets. A target with a velocity is a point moving on a line (``pose + velocity t``,
+a first-order hold of the stream), not a state to pass through: ruckig, asked to reach the
+state ``(pose, velocity)``, backs away and loops to pass the point at that speed, and a stream
+of such targets never settles. Each axis is therefore planned in its own frame, moving with
+the target at its velocity, where following the target is coming to rest at the origin; the
+velocity limits are shifted by the frame's velocity, acceleration and jerk are the same.
+Point-to-point targets (engage, park, hold) have frames at rest.
+
+The envelope box. The community edition of ruckig ignores position limits, so the box of
+Table 1.2 displacements is kept here:
+
+1. targets are clipped to the box, and a target velocity toward a face of the box is cut to
+   what can still brake to rest inside it (:func:`braking_distance`, one period of margin);
+2. every new plan is checked against the box (ruckig's position extrema, widened by the
+   frame's drift); an axis whose plan leaves it comes to rest at its target instead, and if
+   that too leaves the box, stops with the full Table 1.2 limits and returns to where the
+   stop began (*braking*): the smallest excursion any trajectory can have;
+3. a moving target whose line comes within braking distance of a face is stopped there.
+
+:class:`StreamVelocityEstimator` estimates the velocity of a stream of poses that carries none.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import ruckig
+from numpy.typing import ArrayLike, NDArray
+
+from motiond.config.schema import EnvelopeConfig
+
+Array = NDArray[np.float64]
+
+AXES = 6
+#: how far (m or rad) a planned position may stray outside the box before the plan is refused
+ENVELOPE_TOLERANCE = 1e-9
+#: a moving target's frame drifts at most this fraction of the speed limit, so that the
+#: state can still catch up with it
+DRIFT_FRACTION = 0.98
+
+_FINISHED = ruckig.Result.Finished
+
+
+class Sync(enum.Enum):
+    """How the six axes of one target are synchronised (ruckig's ``Synchronization``)."""
+
+    INDEPENDENT = "independent"  # each axis as fast as it can: streaming
+    TIME = "time"  # all axes arrive together
+    PHASE = "phase"  # all axes arrive together on a straight line when the states allow it
+
+
+_RUCKIG_SYNC: dict[Sync, Any] = {
+    Sync.INDEPENDENT: ruckig.Synchronization.No,
+    Sync.TIME: ruckig.Synchronization.Time,
+    Sync.PHASE: ruckig.Synchronization.Phase,
+}
+
+
+def braking_distance(speed: float, acceleration: float, jerk: float) -> float:
+    """Distance (m or rad) to brake from ``speed`` at zero acceleration to rest at zero acceleration.
+
+    Time-optimal jerk-limited profile: the acceleration ramps at ``jerk`` to at most
+    ``acceleration`` and back; the velocity curve is point-symmetric, so the distance is the
+    mean speed ``v / 2`` times the braking time, ``2 sqrt(v/j)`` (triangular acceleration,
+    ``v <= a^2/j``) or ``a/j + v/a`` (trapezoidal).
+    """
+    v = abs(speed)
+    if v * jerk <= acceleration * acceleration:
+        return v * math.sqrt(v / jerk)
+    return v * v / (2.0 * acceleration) + v * acceleration / (2.0 * jerk)
+
+
+def safe_speed(distance: float, acceleration: float, jerk: float) -> float:
+    """Largest speed whose :func:`braking_distance` is ``distance`` (0 for ``distance <= 0``)."""
+    if distance <= 0.0:
+        return 0.0
+    knee = acceleration * acceleration / jerk  # the speed at which the ramp reaches the limit
+    triangular = math.cbrt(distance * distance * jerk)  # v^{3/2} / sqrt(j) = d
+    if triangular <= knee:
+        return triangular
+    return 0.5 * (math.sqrt(knee * knee + 8.0 * acceleration * distance) - knee)
+
+
+def _six(value: object) -> list[float] | None:
+    """``value`` (an array, list or tuple) as six finite floats, or None when it is not that."""
+    if isinstance(value, np.ndarray):
+        seq: list[Any] = value.tolist() if value.ndim == 1 else []
+    elif isinstance(value, (list, tuple)):
+        seq = list(value)
+    else:
+        return None
+    if len(seq) != AXES:
+        return None
+    try:
+        for x in seq:
+            if isinstance(x, bool) or not isinstance(x, (float, int)) or not math.isfinite(x):
+                return None
+    except OverflowError:  # an int too large for a float
+        return None
+    return [float(x) for x in seq]
+
+
+@dataclass(slots=True)
+class TrajectorySample:
+    """One period of the trajectory: neutral-relative pose and its derivatives (m, rad, s).
+
+    ``done``: the target has been reached (a moving target is then followed along its line).
+    ``braking``: a plan left the envelope box and the generator is stopping with the full
+    Table 1.2 limits instead. ``error``: ruckig failed (the generator then holds the last pose
+    at rest) or the state cannot be kept inside the box; it stays set until the next accepted
+    ``reset`` or ``set_target``. The arrays are reused by the next step.
+    """
+
+    pose: Array = field(default_factory=lambda: np.zeros(AXES))
+    velocity: Array = field(default_factory=lambda: np.zeros(AXES))
+    acceleration: Array = field(default_factory=lambda: np.zeros(AXES))
+    done: bool = True
+    braking: bool = False
+    error: bool = False
+
+
+@dataclass(slots=True)
+class TargetReport:
+    """What ``set_target`` (or ``reset``) did with its input.
+
+    ``accepted`` false: the input was not a finite 6-vector (``reason`` says which) and the
+    previous target stands. ``position_clipped``: some axis was outside the envelope box.
+    ``velocity_clipped``: some target speed was beyond the velocity limit or beyond what can
+    brake to rest inside the box. ``pose`` and ``velocity`` are the target actually used
+    (after extrapolation and clipping); the object is reused by the next call.
+    """
+
+    accepted: bool = True
+    position_clipped: bool = False
+    velocity_clipped: bool = False
+    reason: str = ""
+    pose: Array = field(default_factory=lambda: np.zeros(AXES))
+    velocity: Array = field(default_factory=lambda: np.zeros(AXES))
+
+
+class TrajectoryGenerator:
+    """Jerk-limited pose trajectories inside the Table 1.2 envelope, one sample per period.
+
+    ``period``: the loop period (s). ``lead``: how far ahead (s) a moving target is
+    extrapolated on top of the command's age, e.g. to cancel a known transport or servo lag
+    (default 0). ``streaming_sync`` / ``point_sync``: the :class:`Sync` for targets with a
+    velocity (streamed) and without one (point-to-point moves: engage, park, hold), unless
+    :meth:`set_target` names one.
+    """
+
+    __slots__ = (
+        "_acceleration_limit",
+        "_axis_deadline",
+        "_braking",
+        "_drift",
+        "_drift_offset",
+        "_drifting",
+        "_error",
+        "_full_acceleration",
+        "_full_velocity",
+        "_high",
+        "_input",
+        "_jerk",
+        "_low",
+        "_margin_deadline",
+        "_origin",
+        "_otg",
+        "_output",
+        "_plan_acceleration",
+        "_plan_max_velocity",
+        "_plan_min_velocity",
+        "_plan_pose",
+        "_plan_sync",
+        "_report",
+        "_sample",
+        "_sync",
+        "_target_age",
+        "_target_pose",
+        "_target_velocity",
+        "_tau",
+        "_velocity_limit",
+        "last_error",
+        "lead",
+        "period",
+        "point_sync",
+        "streaming_sync",
+    )
+
+    def __init__(
+        self,
+        envelope: EnvelopeConfig,
+        period: float,
+        *,
+        lead: float = 0.0,
+        streaming_sync: Sync = Sync.INDEPENDENT,
+        point_sync: Sync = Sync.PHASE,
+    ) -> None:
+        if not (math.isfinite(period) and period > 0.0):
+            raise ValueError(f"period must be positive, got {period}")
+        if not (math.isfinite(lead) and lead >= 0.0):
+            raise ValueError(f"lead must be >= 0 s, got {lead}")
+        self.period = period
+        self.lead = lead
+        self.streaming_sync = streaming_sync
+        self.point_sync = point_sync
+        e = envelope
+        # per-axis figures are plain lists: six scalars are cheaper in Python than in numpy
+        self._high = [e.translation] * 3 + [e.rotation] * 3
+        self._low = [-x for x in self._high]
+        self._full_velocity = [e.velocity] * 3 + [e.angular_velocity] * 3
+        self._full_acceleration = [e.acceleration] * 3 + [e.angular_acceleration] * 3
+        self._jerk = [e.jerk] * 3 + [e.angular_jerk] * 3
+        self._velocity_limit = list(self._full_velocity)
+        self._acceleration_limit = list(self._full_acceleration)
+        # the user's target: a point moving on a line, _target_age seconds after it was set
+        self._target_pose = [0.0] * AXES
+        self._target_velocity = [0.0] * AXES
+        self._target_age = 0.0
+        self._sync = point_sync
+        # each axis is planned in a frame at _origin + _drift * _tau (world = frame + that)
+        self._origin = np.zeros(AXES)
+        self._drift = np.zeros(AXES)
+        self._drift_offset = np.zeros(AXES)
+        self._tau = 0.0
+        self._drifting = False
+        # what ruckig is given (frame coordinates; full limits on axes that are braking)
+        self._plan_pose = [0.0] * AXES
+        self._plan_max_velocity = list(self._full_velocity)
+        self._plan_min_velocity = [-x for x in self._full_velocity]
+        self._plan_acceleration = list(self._full_acceleration)
+        self._plan_sync = point_sync
+        self._axis_deadline = [math.inf] * AXES
+        self._margin_deadline = math.inf
+        self._braking = False
+        self._error = False
+        self.last_error = ""
+        self._otg = ruckig.Ruckig(AXES, period)
+        self._input = ruckig.InputParameter(AXES)
+        self._input.max_jerk = self._jerk
+        self._input.target_velocity = [0.0] * AXES
+        self._input.target_acceleration = [0.0] * AXES
+        self._output = ruckig.OutputParameter(AXES)
+        self._sample = TrajectorySample()
+        self._report = TargetReport()
+        self.reset(np.zeros(AXES))
+
+    # --- limits ----------------------------------------------------------------------------
+
+    @property
+    def velocity_limit(self) -> Array:
+        """Per-axis speed limits in force (m/s, rad/s)."""
+        return np.array(self._velocity_limit)
+
+    @property
+    def acceleration_limit(self) -> Array:
+        """Per-axis acceleration limits in force (m/s^2, rad/s^2)."""
+        return np.array(self._acceleration_limit)
+
+    @property
+    def jerk_limit(self) -> Array:
+        """Per-axis jerk limits (m/s^3, rad/s^3): always the SPEC §2 ones."""
+        return np.array(self._jerk)
+
+    @property
+    def box(self) -> Array:
+        """The envelope box: per-axis displacement limits (m, rad), symmetric about neutral."""
+        return np.array(self._high)
+
+    def set_limits(self, scale: float = 1.0) -> None:
+        """Table 1.2 velocity and acceleration times ``scale`` (0, 1]; the SPEC §2 jerk as is.
+
+        The jerk is never reduced: with a lower jerk a state that is still accelerating takes
+        longer to stop accelerating, and its speed can overshoot even the Table 1.2 limit
+        (``docs/trajectory.md``). With the full jerk it cannot.
+        """
+        if not (math.isfinite(scale) and 0.0 < scale <= 1.0):
+            raise ValueError(f"scale must be in (0, 1], got {scale}")
+        self._velocity_limit = [x * scale for x in self._full_velocity]
+        self._acceleration_limit = [x * scale for x in self._full_acceleration]
+        self._plan_user_target()
+
+    def set_limits_park(self, speed: float, acceleration: float) -> None:
+        """Parking limits (SPEC §2): translations at ``speed`` (m/s) and ``acceleration`` (m/s^2).
+
+        Rotations get the same fractions of their Table 1.2 limits (0.1 m/s of 1 m/s gives
+        3 deg/s of 30 deg/s; 0.5 m/s^2 of 9.8 gives 20.4 deg/s^2 of 400); the jerk stays
+        as in :meth:`set_limits`.
+        """
+        if not (math.isfinite(speed) and speed > 0.0):
+            raise ValueError(f"park speed must be positive, got {speed}")
+        if not (math.isfinite(acceleration) and acceleration > 0.0):
+            raise ValueError(f"park acceleration must be positive, got {acceleration}")
+        speed_fraction = min(speed / self._full_velocity[0], 1.0)
+        acceleration_fraction = min(acceleration / self._full_acceleration[0], 1.0)
+        self._velocity_limit = [x * speed_fraction for x in self._full_velocity]
+        self._acceleration_limit = [x * acceleration_fraction for x in self._full_acceleration]
+        self._plan_user_target()
+
+    # --- inputs ------------------------------------------------------------------------------
+
+    def reset(
+        self,
+        pose: ArrayLike,
+        velocity: ArrayLike | None = None,
+        acceleration: ArrayLike | None = None,
+    ) -> TargetReport:
+        """Start from a given state (e.g. the measured pose at engage) and hold it.
+
+        The pose is clipped into the envelope box (reported); the velocity and acceleration
+        are taken as given (default zero): ruckig brings a state beyond the limits back within
+        them. A state moving fast toward a face may not be able to stop inside the box; the
+        next step then reports ``error``.
+        """
+        r = self._report
+        r.position_clipped = r.velocity_clipped = False
+        p = _six(pose)
+        v = [0.0] * AXES if velocity is None else _six(velocity)
+        a = [0.0] * AXES if acceleration is None else _six(acceleration)
+        if p is None or v is None or a is None:
+            r.accepted = False
+            r.reason = "reset state must be three finite 6-vectors"
+            return r
+        clipped = [min(max(x, lo), hi) for x, lo, hi in zip(p, self._low, self._high, strict=True)]
+        r.position_clipped = clipped != p
+        r.pose[:] = clipped
+        r.velocity[:] = 0.0
+        r.accepted, r.reason = True, ""
+        s = self._sample
+        s.pose[:] = clipped
+        s.velocity[:] = v
+        s.acceleration[:] = a
+        s.done = False
+        self._origin[:] = 0.0
+        self._drift[:] = 0.0
+        self._tau = 0.0
+        inp = self._input
+        inp.current_position = clipped
+        inp.current_velocity = v
+        inp.current_acceleration = a
+        self._target_pose = clipped
+        self._target_velocity = [0.0] * AXES
+        self._target_age = 0.0
+        self._sync = self.point_sync
+        self._error = False
+        self.last_error = ""
+        self._otg.reset()
+        self._plan_user_target()
+        return r
+
+    def set_target(
+        self,
+        pose: ArrayLike,
+        velocity: ArrayLike | None = None,
+        *,
+        age: float = 0.0,
+        sync: Sync | None = None,
+    ) -> TargetReport:
+        """Aim at ``pose`` (m, rad), moving at ``velocity`` (m/s, rad/s; default at rest).
+
+        With a velocity the target is the moving point ``pose + velocity (age + lead + t)``,
+        where ``age`` (s) is how long ago the command was received and ``t`` the time from
+        now. The target is clipped to the envelope box and its velocity to the limits and the
+        braking margin (reported). An input that is not a finite 6-vector is rejected and
+        never reaches ruckig.
+        """
+        r = self._report
+        r.position_clipped = r.velocity_clipped = False
+        p = _six(pose)
+        v = [0.0] * AXES if velocity is None else _six(velocity)
+        if p is None or v is None or not math.isfinite(age):
+            r.accepted = False
+            r.reason = "target must be a finite 6-vector (pose and velocity) and a finite age"
+            return r
+        if velocity is not None:
+            ahead = max(age, 0.0) + self.lead
+            if ahead:
+                p = [x + vx * ahead for x, vx in zip(p, v, strict=True)]
+        target = [min(max(x, lo), hi) for x, lo, hi in zip(p, self._low, self._high, strict=True)]
+        r.position_clipped = target != p
+        r.velocity_clipped = self._clip_velocity(target, v)
+        r.pose[:] = target
+        r.velocity[:] = v
+        r.accepted, r.reason = True, ""
+        self._target_pose = target
+        self._target_velocity = v
+        self._target_age = 0.0
+        if sync is None:
+            sync = self.point_sync if velocity is None else self.streaming_sync
+        self._sync = sync
+        self._error = False
+        self.last_error = ""
+        self._plan_user_target()
+        return r
+
+    def _clip_velocity(self, pose: list[float], velocity: list[float]) -> bool:
+        """Clip ``velocity`` in place to the limits and to braking inside the box; True if cut.
+
+        The braking room toward the face ahead is reduced by one period at the speed limit,
+        so the guard of :meth:`_stop_at_margin` (which looks one period ahead) is in time.
+        """
+        clipped = False
+        for i in range(AXES):
+            v = velocity[i]
+            if v == 0.0:
+                continue
+            room = (self._high[i] - pose[i]) if v > 0.0 else (pose[i] - self._low[i])
+            room -= self._velocity_limit[i] * self.period
+            limit = min(
+                self._velocity_limit[i],
+                safe_speed(room, self._acceleration_limit[i], self._jerk[i]),
+            )
+            if abs(v) > limit:
+                velocity[i] = math.copysign(limit, v)
+                clipped = True
+        return clipped
+
+    # --- frames and plans --------------------------------------------------------------------
+
+    def _rebase(self) -> None:
+        """Move the frames' origins to where they are now (the frame states do not change)."""
+        if self._tau:
+            self._origin += self._drift * self._tau
+            self._tau = 0.0
+
+    def _plan_user_target(self) -> None:
+        """Plan from the current state to the user's target, with its limits and sync.
+
+        Every axis gets a frame: at rest for a resting target (the target is a position to
+        reach), moving with a moving target (the target is the frame's origin).
+        """
+        self._braking = False
+        self._rebase()
+        age = self._target_age
+        pose, velocity = self._target_pose, self._target_velocity
+        if age:  # a moving target has moved on since it was set
+            for i in range(AXES):
+                if velocity[i]:
+                    pose[i] = min(max(pose[i] + velocity[i] * age, self._low[i]), self._high[i])
+            self._target_age = 0.0
+        self._clip_velocity(pose, velocity)
+        inp = self._input
+        position, speed = inp.current_position, inp.current_velocity
+        origin, drift = self._origin, self._drift
+        for i in range(AXES):
+            world_position = position[i] + origin[i]
+            world_speed = speed[i] + drift[i]
+            limit = self._velocity_limit[i]
+            v = velocity[i]
+            if v:
+                o, u = pose[i], math.copysign(min(abs(v), DRIFT_FRACTION * limit), v)
+                self._plan_pose[i] = 0.0
+            else:
+                o = u = 0.0
+                self._plan_pose[i] = pose[i]
+            origin[i], drift[i] = o, u
+            position[i] = world_position - o
+            speed[i] = world_speed - u
+            self._plan_max_velocity[i] = limit - u
+            self._plan_min_velocity[i] = -limit - u
+        inp.current_position = position
+        inp.current_velocity = speed
+        self._plan_acceleration = list(self._acceleration_limit)
+        self._plan_sync = self._sync
+        self._write_plan()
+
+    def _to_rest_frame(self, i: int, position: list[float], speed: list[float]) -> None:
+        """Give axis ``i`` a frame at rest (in the lists of current frame states, ``tau`` = 0)."""
+        position[i] += self._origin[i]
+        speed[i] += self._drift[i]
+        self._origin[i] = self._drift[i] = 0.0
+
+    def _write_plan(self) -> None:
+        inp = self._input
+        inp.target_position = self._plan_pose
+        inp.max_velocity = self._plan_max_velocity
+        inp.min_velocity = self._plan_min_velocity
+        inp.max_acceleration = self._plan_acceleration
+        inp.synchronization = _RUCKIG_SYNC[self._plan_sync]
+        self._arm_guard()
+
+    # --- the cycle ---------------------------------------------------------------------------
+
+    def step(self) -> TrajectorySample:
+        """Advance one period and return the new setpoint (never raises)."""
+        inp, out, s = self._input, self._output, self._sample
+        try:
+            result = self._otg.update(inp, out)
+            if out.new_calculation:
+                result = self._vet_plan(result)
+        except ruckig.RuckigError as exc:
+            self._hold(str(exc))
+            return s
+        tau = self._tau = self._tau + self.period
+        self._target_age += self.period
+        s.pose[:] = out.new_position
+        s.velocity[:] = out.new_velocity
+        s.acceleration[:] = out.new_acceleration
+        if self._drifting:
+            offset = self._drift_offset
+            np.multiply(self._drift, tau, out=offset)
+            offset += self._origin
+            s.pose += offset
+            s.velocity += self._drift
+        elif self._origin.any():
+            s.pose += self._origin
+        out.pass_to_input(inp)
+        finished = result == _FINISHED
+        if finished and self._braking:
+            self._plan_user_target()  # stopped: head for the target again from rest
+            finished = False
+        elif tau + self.period > self._margin_deadline:
+            self._stop_at_margin(tau)
+        s.done = finished
+        s.braking = self._braking
+        s.error = self._error
+        return s
+
+    def _hold(self, reason: str) -> None:
+        """Ruckig failed: stay at the last pose, at rest, and report it."""
+        s, inp = self._sample, self._input
+        self._error = True
+        self.last_error = reason
+        s.velocity[:] = 0.0
+        s.acceleration[:] = 0.0
+        s.done = False
+        s.braking = False
+        s.error = True
+        here = s.pose.tolist()
+        self._origin[:] = 0.0
+        self._drift[:] = 0.0
+        self._tau = 0.0
+        inp.current_position = here
+        inp.current_velocity = [0.0] * AXES
+        inp.current_acceleration = [0.0] * AXES
+        self._target_pose = here
+        self._target_velocity = [0.0] * AXES
+        self._target_age = 0.0
+        self._otg.reset()
+        self._plan_user_target()
+
+    def _outside_box(self) -> list[int]:
+        """Axes whose new plan leaves the box.
+
+        Ruckig's position extrema are in the axis's frame; over the plan's duration the frame
+        drifts by at most ``drift * duration``, which widens them (exact for frames at rest).
+        """
+        trajectory = self._output.trajectory
+        if self._plan_sync is Sync.INDEPENDENT:
+            ends: list[float] = trajectory.independent_min_durations
+        else:
+            ends = [trajectory.duration] * AXES
+        low, high = self._low, self._high
+        origin, drift = self._origin.tolist(), self._drift.tolist()
+        bad = []
+        for i, bound in enumerate(trajectory.position_extrema):
+            u = drift[i]
+            lowest = origin[i] + bound.min + min(u, 0.0) * ends[i]
+            highest = origin[i] + bound.max + max(u, 0.0) * ends[i]
+            if lowest < low[i] - ENVELOPE_TOLERANCE or highest > high[i] + ENVELOPE_TOLERANCE:
+                bad.append(i)
+        return bad
+
+    def _vet_plan(self, result: Any) -> Any:
+        """Replace a new plan that leaves the box (module docstring, item 2); arm the guard."""
+        inp = self._input
+        bad = self._outside_box()
+        moving = [i for i in bad if self._drift[i] != 0.0]
+        if moving:  # first: come to rest where the moving target is now
+            position, speed = inp.current_position, inp.current_velocity
+            for i in moving:
+                self._plan_pose[i] = self._target_pose[i] = float(self._origin[i])
+                self._target_velocity[i] = 0.0
+                self._to_rest_frame(i, position, speed)
+                limit = self._velocity_limit[i]
+                self._plan_max_velocity[i], self._plan_min_velocity[i] = limit, -limit
+            inp.current_position = position
+            inp.current_velocity = speed
+            self._write_plan()
+            result = self._otg.update(inp, self._output)
+            bad = self._outside_box()
+        stopping: set[int] = set()
+        while bad and not stopping.issuperset(bad):
+            # then: stop as fast as Table 1.2 allows and come back to where the stop began
+            self._braking = True
+            stopping.update(bad)
+            position, speed = inp.current_position, inp.current_velocity
+            for i in bad:
+                self._to_rest_frame(i, position, speed)
+                self._plan_pose[i] = position[i]
+                self._plan_max_velocity[i] = self._full_velocity[i]
+                self._plan_min_velocity[i] = -self._full_velocity[i]
+                self._plan_acceleration[i] = self._full_acceleration[i]
+            inp.current_position = position
+            inp.current_velocity = speed
+            self._plan_sync = Sync.INDEPENDENT
+            self._write_plan()
+            result = self._otg.update(inp, self._output)
+            bad = self._outside_box()
+        if bad:
+            self._error = True
+            self.last_error = "the state cannot be kept inside the envelope box"
+        return result
+
+    def _arm_guard(self) -> None:
+        """When (``tau``) each drifting frame comes within braking distance of the box."""
+        deadline = self._axis_deadline
+        origin, drift = self._origin.tolist(), self._drift.tolist()
+        self._drifting = any(drift)
+        for i in range(AXES):
+            u = drift[i]
+            if u == 0.0:
+                deadline[i] = math.inf
+                continue
+            room = (self._high[i] - origin[i]) if u > 0.0 else (origin[i] - self._low[i])
+            d = braking_distance(u, self._plan_acceleration[i], self._jerk[i])
+            deadline[i] = (room - d) / abs(u)
+        self._margin_deadline = min(deadline)
+
+    def _stop_at_margin(self, tau: float) -> None:
+        """Stop the axes whose moving target would come within braking distance of the box."""
+        horizon = tau + self.period
+        stop_axes = [i for i in range(AXES) if self._axis_deadline[i] < horizon]
+        self._rebase()
+        inp = self._input
+        position, speed = inp.current_position, inp.current_velocity
+        for i in stop_axes:
+            self._to_rest_frame(i, position, speed)
+            v = speed[i]
+            d = braking_distance(v, self._plan_acceleration[i], self._jerk[i])
+            stop = min(max(position[i] + math.copysign(d, v), self._low[i]), self._high[i])
+            self._plan_pose[i] = self._target_pose[i] = stop
+            self._target_velocity[i] = 0.0
+            limit = self._velocity_limit[i]
+            self._plan_max_velocity[i], self._plan_min_velocity[i] = limit, -limit
+        inp.current_position = position
+        inp.current_velocity = speed
+        self._plan_sync = Sync.INDEPENDENT
+        self._write_plan()
+
+
+class StreamVelocityEstimator:
+    """Velocity (m/s, rad/s) of a stream of neutral-relative poses that carries none.
+
+    The least-squares slope of pose against receive time over the last ``window`` seconds
+    (at least ``min_samples`` samples): receive-time jitter averages out instead of being
+    divided by one short interval, at the cost of a lag of about half the window. A gap
+    longer than ``pause`` (s), or a time going backwards, starts afresh (velocity zero until a
+    second sample). Non-finite poses are ignored. The returned array is reused.
+    """
+
+    __slots__ = (
+        "_count",
+        "_head",
+        "_poses",
+        "_times",
+        "_velocity",
+        "capacity",
+        "min_samples",
+        "pause",
+        "window",
+    )
+
+    def __init__(
+        self,
+        window: float = 0.02,
+        pause: float = 0.1,
+        min_samples: int = 3,
+        capacity: int = 64,
+    ) -> None:
+        if not (window > 0.0 and pause > 0.0 and 2 <= min_samples <= capacity):
+            raise ValueError("need window > 0, pause > 0 and 2 <= min_samples <= capacity")
+        self.window = window
+        self.pause = pause
+        self.min_samples = min_samples
+        self.capacity = capacity
+        # each sample is written twice, so the latest n are always one contiguous slice
+        self._times = np.zeros(2 * capacity)
+        self._poses = np.zeros((2 * capacity, AXES))
+        self._velocity = np.zeros(AXES)
+        self._count = 0
+        self._head = 0
+
+    def reset(self) -> None:
+        """Forget the stream."""
+        self._count = 0
+        self._head = 0
+        self._velocity[:] = 0.0
+
+    def update(self, pose: ArrayLike, received: float) -> Array:
+        """Add a sample (pose, receive time in s) and return the velocity estimate."""
+        p = _six(pose)
+        if p is None or not math.isfinite(received):
+            return self._velocity
+        cap = self.capacity
+        if self._count:
+            last = self._times[self._head + cap - 1]
+            if received - last > self.pause or received < last:
+                self.reset()
+        k = self._head
+        self._times[k] = self._times[k + cap] = received
+        self._poses[k] = self._poses[k + cap] = p
+        self._head = (k + 1) % cap
+        self._count = min(self._count + 1, cap)
+        end = self._head + cap  # the latest sample is at end - 1
+        times = self._times[end - self._count : end]
+        n = max(int(np.count_nonzero(times >= received - self.window)), self.min_samples)
+        n = min(n, self._count)
+        if n < 2:
+            self._velocity[:] = 0.0
+            return self._velocity
+        t = times[-n:] - times[-n:].mean()
+        tt = float(t @ t)
+        if tt <= 0.0:  # all at the same instant: keep the last estimate
+            return self._velocity
+        poses = self._poses[end - n : end]
+        np.divide(t @ (poses - poses.mean(axis=0)), tt, out=self._velocity)
+        return self._velocity

@@ -1,0 +1,570 @@
+"""The pose trajectory generator (motiond.trajectory) against hand calculations.
+
+Limits are checked on the produced samples by finite differences: a first difference over one
+period is the mean velocity over it, a second and third difference are weighted means of the
+acceleration and the jerk, so none may exceed the limit (tolerance: rounding only). Minimum
+times and rise times come from the jerk-limited profile formulas, computed here on their own.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import ruckig
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.typing import NDArray
+
+from motiond.config.schema import EnvelopeConfig
+from motiond.trajectory import (
+    StreamVelocityEstimator,
+    Sync,
+    TrajectoryGenerator,
+    braking_distance,
+    safe_speed,
+)
+
+Array = NDArray[np.float64]
+ENV = EnvelopeConfig()
+DT = 0.001
+DEG = math.pi / 180.0
+BOX = np.array([1.0, 1.0, 1.0, 45 * DEG, 45 * DEG, 45 * DEG])  # Table 1.2
+VMAX = np.array([1.0, 1.0, 1.0, 30 * DEG, 30 * DEG, 30 * DEG])
+AMAX = np.array([9.8, 9.8, 9.8, 400 * DEG, 400 * DEG, 400 * DEG])
+JMAX = np.array([50.0, 50.0, 50.0, 1000 * DEG, 1000 * DEG, 1000 * DEG])  # SPEC §2
+
+
+def run(gen: TrajectoryGenerator, steps: int, until_done: bool = False) -> dict[str, Array]:
+    """Step ``gen`` and stack its samples (pose, velocity, acceleration, flags)."""
+    pose, vel, acc, done, braking, error = [], [], [], [], [], []
+    for _ in range(steps):
+        s = gen.step()
+        pose.append(s.pose.copy())
+        vel.append(s.velocity.copy())
+        acc.append(s.acceleration.copy())
+        done.append(s.done)
+        braking.append(s.braking)
+        error.append(s.error)
+        if until_done and s.done:
+            break
+    return {
+        "pose": np.array(pose),
+        "velocity": np.array(vel),
+        "acceleration": np.array(acc),
+        "done": np.array(done),
+        "braking": np.array(braking),
+        "error": np.array(error),
+    }
+
+
+def assert_within_limits(
+    poses: Array, dt: float, vmax: Array = VMAX, amax: Array = AMAX, jmax: Array = JMAX
+) -> None:
+    """Velocity, acceleration and jerk by finite differences of the poses (rows = samples)."""
+    rel = 1e-9
+    v = np.abs(np.diff(poses, axis=0)) / dt
+    a = np.abs(np.diff(poses, 2, axis=0)) / dt**2
+    j = np.abs(np.diff(poses, 3, axis=0)) / dt**3
+    assert np.all(v <= vmax * (1 + rel) + 1e-12), np.max(v / vmax)
+    assert np.all(a <= amax * (1 + rel) + 1e-9), np.max(a / amax)
+    # third differences of positions ~1 m carry ~8 eps / dt^3 ~ 2e-6 of rounding
+    assert np.all(j <= jmax * (1 + rel) + 1e-5 * (1e-3 / dt) ** 3), np.max(j / jmax)
+
+
+def at_rest_before(p0: Array, samples: Array) -> Array:
+    """The samples with three copies of the resting start in front (for the differences)."""
+    return np.vstack([np.tile(p0, (3, 1)), samples])
+
+
+# --- independent jerk-limited profile formulas ----------------------------------------------
+
+
+def accelerate(peak: float, a: float, j: float) -> tuple[float, float]:
+    """Time and distance from rest to ``peak`` speed (and zero acceleration) as fast as allowed."""
+    t = 2.0 * math.sqrt(peak / j) if peak * j <= a * a else peak / a + a / j
+    return t, peak * t / 2.0  # the speed curve is point-symmetric: mean speed peak / 2
+
+
+def rest_to_rest_time(d: float, v: float, a: float, j: float) -> float:
+    """Minimum time of a rest-to-rest move over ``d`` with speed, acceleration, jerk limits."""
+    t_v, d_v = accelerate(v, a, j)
+    if 2.0 * d_v <= d:
+        return 2.0 * t_v + (d - 2.0 * d_v) / v
+    lo, hi = 0.0, v
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if 2.0 * accelerate(mid, a, j)[1] < d else (lo, mid)
+    return 2.0 * accelerate(lo, a, j)[0]
+
+
+def jerk_only_profile(d: float, j: float, t: Array) -> Array:
+    """Position of the short rest-to-rest move (jerk +j, -j, -j, +j for T each; no limit hit)."""
+    T = (d / (2.0 * j)) ** (1.0 / 3.0)
+    out = np.empty_like(t)
+    p = v = acc = 0.0
+    edges = [0.0, T, 2 * T, 3 * T, 4 * T]
+    jerks = [j, -j, -j, j]
+    for k in range(4):
+        m = (t >= edges[k]) & (t <= edges[k + 1])
+        tau = t[m] - edges[k]
+        out[m] = p + v * tau + acc * tau**2 / 2 + jerks[k] * tau**3 / 6
+        dt = T
+        p, v, acc = (
+            p + v * dt + acc * dt**2 / 2 + jerks[k] * dt**3 / 6,
+            v + acc * dt + jerks[k] * dt**2 / 2,
+            acc + jerks[k] * dt,
+        )
+    out[t > edges[-1]] = d
+    return out
+
+
+def rise_time(t: Array, x: Array, final: float) -> float:
+    """10-90 % rise time of a monotonic response ``x(t)`` toward ``final``."""
+    return float(t[np.argmax(x >= 0.9 * final)] - t[np.argmax(x >= 0.1 * final)])
+
+
+# --- the helpers of the module against ruckig itself --------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("speed", "acceleration", "jerk"),
+    [(0.05, 9.8, 50.0), (0.3, 9.8, 50.0), (1.0, 9.8, 50.0), (2.5, 9.8, 50.0), (0.5, 6.98, 17.45)],
+)
+def test_braking_distance_is_ruckigs_brake(speed: float, acceleration: float, jerk: float) -> None:
+    otg = ruckig.Ruckig(1)
+    inp = ruckig.InputParameter(1)
+    inp.control_interface = ruckig.ControlInterface.Velocity
+    inp.current_position, inp.current_velocity, inp.target_velocity = [0.0], [speed], [0.0]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [10.0], [acceleration], [jerk]
+    trajectory = ruckig.Trajectory(1)
+    otg.calculate(inp, trajectory)
+    stop = trajectory.at_time(trajectory.duration)[0][0]
+    assert braking_distance(speed, acceleration, jerk) == pytest.approx(stop, rel=1e-9)
+    assert safe_speed(stop, acceleration, jerk) == pytest.approx(speed, rel=1e-9)
+
+
+# --- point-to-point moves ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("period", [0.0005, 0.001, 0.004])
+@pytest.mark.parametrize(
+    ("start", "target", "sync"),
+    [
+        ([0, 0, 0, 0, 0, 0], [0.3, 0, 0, 0, 0, 0], None),
+        ([0, 0, 0, 0, 0, 0], [0.3, -0.6, 0.9, 0.2, -0.5, 0.7], None),
+        ([0.5, 0.2, -0.3, 0.1, 0.1, -0.2], [-0.8, 0.0, 0.4, -0.7, 0.3, 0.0], Sync.INDEPENDENT),
+        ([0.5, 0.2, -0.3, 0.1, 0.1, -0.2], [-0.8, 0.0, 0.4, -0.7, 0.3, 0.0], Sync.TIME),
+    ],
+)
+def test_point_to_point_respects_limits_and_ends_at_target(
+    period: float, start: list[float], target: list[float], sync: Sync | None
+) -> None:
+    gen = TrajectoryGenerator(ENV, period)
+    gen.reset(start)
+    report = gen.set_target(target, sync=sync)
+    assert report.accepted and not report.position_clipped and not report.velocity_clipped
+    out = run(gen, int(5.0 / period), until_done=True)
+    assert out["done"][-1], "did not arrive within 5 s"
+    assert np.allclose(out["pose"][-1], target, atol=1e-9, rtol=0)
+    assert np.allclose(out["velocity"][-1], 0.0, atol=1e-9)
+    assert np.allclose(out["acceleration"][-1], 0.0, atol=1e-9)
+    assert_within_limits(at_rest_before(np.array(start, float), out["pose"]), period)
+    assert np.all(np.abs(out["velocity"]) <= VMAX * (1 + 1e-9))
+    assert np.all(np.abs(out["acceleration"]) <= AMAX * (1 + 1e-9))
+    assert not out["braking"].any() and not out["error"].any()
+
+
+def test_step_of_0p1_m_takes_the_minimum_time_and_rise() -> None:
+    # 0.1 m rest to rest: T = (d / 2j)^(1/3) = 0.1 s per jerk phase, 0.4 s in all; the peak
+    # acceleration j T = 5 m/s^2 and speed j T^2 = 0.5 m/s stay under 9.8 and 1: only the
+    # jerk limits this move.
+    expected = rest_to_rest_time(0.1, 1.0, 9.8, 50.0)
+    assert expected == pytest.approx(0.4, rel=1e-9)
+    gen = TrajectoryGenerator(ENV, DT)
+    gen.set_target([0.1, 0, 0, 0, 0, 0])
+    out = run(gen, 1000, until_done=True)
+    t = DT * np.arange(1, len(out["pose"]) + 1, dtype=np.float64)
+    assert t[-1] == pytest.approx(expected, rel=0.02)
+    fine: Array = np.linspace(0.0, 0.5, 500_001)
+    rise_formula = rise_time(fine, jerk_only_profile(0.1, 50.0, fine), 0.1)
+    assert rise_formula == pytest.approx(0.187, abs=0.001)  # hand calculation
+    assert rise_time(t, out["pose"][:, 0], 0.1) == pytest.approx(rise_formula, rel=0.03)
+    # the issue's "10-90 % rise ~0.112 s" is the jerk-free figure: +-9.8 m/s^2 bang-bang
+    half = math.sqrt(0.1 / 9.8)  # accelerate for half the way, decelerate the rest
+    t10 = math.sqrt(2 * 0.01 / 9.8)
+    assert 2 * half - 2 * t10 == pytest.approx(0.112, abs=0.001)
+    assert rise_formula > 1.5 * 0.112
+
+
+@pytest.mark.parametrize(
+    ("axis", "distance"), [(0, 0.8), (2, -1.6), (3, 10 * DEG), (5, -60 * DEG), (4, 80 * DEG)]
+)
+def test_single_axis_moves_take_the_minimum_time(axis: int, distance: float) -> None:
+    gen = TrajectoryGenerator(ENV, DT)
+    start = np.zeros(6)
+    start[axis] = -distance / 2
+    gen.reset(start)
+    target = -start
+    gen.set_target(target)
+    out = run(gen, 5000, until_done=True)
+    expected = rest_to_rest_time(abs(distance), VMAX[axis], AMAX[axis], JMAX[axis])
+    assert len(out["pose"]) * DT == pytest.approx(expected, abs=DT + 1e-9)
+
+
+def test_phase_sync_moves_on_a_straight_line() -> None:
+    target = np.array([0.3, -0.1, 0.05, 0.2, 0.0, -0.1])
+    deviations = {}
+    for sync in (Sync.PHASE, Sync.INDEPENDENT):
+        gen = TrajectoryGenerator(ENV, DT)
+        gen.set_target(target, sync=sync)
+        poses = run(gen, 3000, until_done=True)["pose"]
+        along = poses @ target / (target @ target)
+        deviations[sync] = np.max(np.abs(poses - np.outer(along, target)))
+    assert deviations[Sync.PHASE] < 1e-9
+    assert deviations[Sync.INDEPENDENT] > 0.01  # the default for streams is not straight
+
+
+# --- streaming -----------------------------------------------------------------------------
+
+
+def stream_sine(
+    mode: str,
+    *,
+    rate: float = 100.0,
+    seconds: float = 3.0,
+    start_on: bool = True,
+    jitter: float = 0.0,
+    delay: float = 0.0,
+    lead: float = 0.0,
+    seed: int = 0,
+) -> tuple[Array, Array, Array]:
+    """Stream x = 0.05 sin(2 pi t) at ``rate`` into a 1 kHz generator; return t, x, v."""
+    amplitude, w = 0.05, 2 * math.pi
+    gen = TrajectoryGenerator(ENV, DT, lead=lead)
+    estimator = StreamVelocityEstimator()
+    if start_on:
+        gen.reset(np.zeros(6), [amplitude * w, 0, 0, 0, 0, 0])
+    rng = np.random.default_rng(seed)
+    sent = np.arange(0.0, seconds, 1.0 / rate)
+    received = sent + delay + rng.uniform(0.0, jitter, len(sent))
+    n = round(seconds / DT)
+    x, v = np.empty(n), np.empty(n)
+    pose, velocity = np.zeros(6), np.zeros(6)
+    k_cmd = 0
+    for k in range(n):
+        now = k * DT
+        while k_cmd < len(sent) and received[k_cmd] <= now + 1e-12:
+            ts = sent[k_cmd]
+            pose[0] = amplitude * math.sin(w * ts)
+            age = now - received[k_cmd]
+            if mode == "velocity":
+                velocity[0] = amplitude * w * math.cos(w * ts)
+                gen.set_target(pose, velocity, age=age)
+            elif mode == "estimated":
+                gen.set_target(pose, estimator.update(pose, received[k_cmd]), age=age)
+            else:
+                gen.set_target(pose)
+            k_cmd += 1
+        s = gen.step()
+        x[k], v[k] = s.pose[0], s.velocity[0]
+    t = DT * np.arange(1, n + 1, dtype=np.float64)
+    return t, x, v
+
+
+def tracking(t: Array, x: Array, v: Array, after: float) -> dict[str, float]:
+    """Lag (s, from a fitted sine), RMS error (m) and the lowest speed ratio mid-stroke."""
+    amplitude, w = 0.05, 2 * math.pi
+    m = t > after
+    s, c = np.linalg.lstsq(np.column_stack([np.sin(w * t[m]), np.cos(w * t[m])]), x[m], rcond=None)[
+        0
+    ]
+    reference_speed = amplitude * w * np.cos(w * t)
+    mid = m & (np.abs(reference_speed) > 0.5 * amplitude * w)
+    return {
+        "lag": -math.atan2(c, s) / w,
+        "gain": math.hypot(s, c) / amplitude,
+        "rms": float(np.sqrt(np.mean((x[m] - amplitude * np.sin(w * t[m])) ** 2))),
+        "speed_ratio": float(np.min(v[mid] / reference_speed[mid])),
+    }
+
+
+def test_streamed_sine_with_velocities_is_followed_without_stopping() -> None:
+    fit = tracking(*stream_sine("velocity"), after=0.2)
+    assert abs(fit["lag"]) < 0.005
+    assert fit["rms"] < 0.003
+    assert 0.97 < fit["gain"] < 1.08  # measured 1.05: the hold between samples has no curvature
+    assert fit["speed_ratio"] > 0.9  # never slows down between samples mid-stroke
+    # the same stream as resting targets stops at every sample: the check above can fail
+    stopped = tracking(*stream_sine("rest"), after=0.2)
+    assert stopped["speed_ratio"] < 0.5
+
+
+def test_streamed_sine_from_rest_settles() -> None:
+    t, x, v = stream_sine("velocity", start_on=False)
+    assert tracking(t, x, v, after=1.0)["rms"] < 0.003
+    assert_within_limits(at_rest_before(np.zeros(1), x[:, None]), DT, VMAX[:1], AMAX[:1], JMAX[:1])
+
+
+def test_streamed_sine_with_estimated_velocities_is_followed() -> None:
+    # poses only, received with up to 4 ms of jitter at 100 Hz
+    fit = tracking(*stream_sine("estimated", jitter=0.004, seed=3), after=0.2)
+    assert abs(fit["lag"]) < 0.010
+    assert fit["rms"] < 0.006
+    assert fit["speed_ratio"] > 0.8
+
+
+def test_lead_cancels_a_known_transport_delay() -> None:
+    plain = tracking(*stream_sine("velocity", delay=0.02), after=0.2)
+    led = tracking(*stream_sine("velocity", delay=0.02, lead=0.02), after=0.2)
+    assert plain["lag"] > 0.018
+    assert abs(led["lag"]) < 0.5 * plain["lag"]
+
+
+def test_velocity_estimate_is_robust_to_receive_jitter() -> None:
+    rng = np.random.default_rng(7)
+    speed = np.array([0.3, -0.2, 0.1, 0.05, -0.1, 0.2])
+    sent = np.arange(0.0, 0.5, 0.001)  # 1 kHz
+    received = sent + rng.uniform(0.0, 0.0005, len(sent))
+    estimator = StreamVelocityEstimator()
+    estimates, naive = [], []
+    for k, (ts, tr) in enumerate(zip(sent, received, strict=True)):
+        estimates.append(estimator.update(speed * ts, tr).copy())
+        if k:
+            naive.append(speed * (ts - sent[k - 1]) / (tr - received[k - 1]))
+    late = np.array(estimates[50:])
+    assert np.max(np.abs(late - speed) / np.abs(speed)) < 0.03
+    assert np.max(np.abs(np.array(naive) - speed) / np.abs(speed)) > 0.3  # what it avoids
+
+
+def test_velocity_estimator_restarts_after_a_pause() -> None:
+    estimator = StreamVelocityEstimator(pause=0.1)
+    pose = np.zeros(6)
+    for k in range(10):
+        pose[0] = 0.01 * k
+        v = estimator.update(pose, 0.01 * k)
+    assert v[0] == pytest.approx(1.0)
+    pose[0] = 5.0
+    assert np.all(estimator.update(pose, 0.5) == 0.0)  # after a 0.41 s gap: no history
+    pose[0] = 5.02
+    assert estimator.update(pose, 0.51)[0] == pytest.approx(2.0)
+    assert np.all(estimator.update(pose, 0.2) == 0.0)  # time went backwards: start afresh
+    before = estimator.update([math.nan] * 6, 0.21).copy()  # ignored
+    assert np.all(before == 0.0)
+
+
+# --- the envelope ----------------------------------------------------------------------------
+
+
+def test_targets_outside_the_envelope_are_clipped_and_reported() -> None:
+    gen = TrajectoryGenerator(ENV, DT)
+    report = gen.set_target([1.5, -2.0, 0.3, 60 * DEG, 0.0, -50 * DEG])
+    assert report.accepted and report.position_clipped and not report.velocity_clipped
+    expected = [1.0, -1.0, 0.3, 45 * DEG, 0.0, -45 * DEG]
+    assert np.allclose(report.pose, expected)
+    out = run(gen, 5000, until_done=True)
+    assert np.allclose(out["pose"][-1], expected, atol=1e-9)
+    report = gen.set_target([0.0] * 6, [2.0, 0, 0, 0, 0, -1.0])
+    assert report.velocity_clipped and not report.position_clipped
+    assert report.velocity[0] == pytest.approx(1.0) and report.velocity[5] == pytest.approx(
+        -VMAX[5]
+    )
+    # at the face, moving toward it: nothing is left to brake in
+    report = gen.set_target([1.0, 0, 0, 0, 0, 0], [0.5, 0, 0, 0, 0, 0])
+    assert report.velocity_clipped and report.velocity[0] == 0.0
+
+
+def test_no_overshoot_where_raw_ruckig_overshoots() -> None:
+    # a stream heading for the face at 1 m/s: ruckig, given the same target and max_position,
+    # carries on past the face (this edition ignores position limits)
+    otg, inp, out = ruckig.Ruckig(1, DT), ruckig.InputParameter(1), ruckig.OutputParameter(1)
+    inp.current_position, inp.current_velocity = [0.5], [1.0]
+    inp.target_position, inp.target_velocity = [0.9], [1.0]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [1.0], [9.8], [50.0]
+    inp.max_position, inp.min_position = [1.0], [-1.0]
+    peak = -math.inf
+    for _ in range(1000):
+        otg.update(inp, out)
+        out.pass_to_input(inp)
+        peak = max(peak, out.new_position[0])
+    assert peak > 1.3
+    gen = TrajectoryGenerator(ENV, DT)
+    gen.reset([0.5, 0, 0, 0, 0, 0], [1.0, 0, 0, 0, 0, 0])
+    report = gen.set_target([0.9, 0, 0, 0, 0, 0], [1.0, 0, 0, 0, 0, 0])
+    assert report.velocity_clipped  # 1 m/s cannot stop in the 0.1 m left
+    samples = run(gen, 1000)
+    assert samples["pose"][:, 0].max() <= 1.0 + 1e-9
+    assert samples["done"][-1] and abs(samples["velocity"][-1, 0]) < 1e-9
+    assert_within_limits(samples["pose"], DT)
+
+
+def test_a_stream_that_stops_coasts_then_stops_inside_the_box() -> None:
+    gen = TrajectoryGenerator(ENV, DT)
+    gen.reset([0.2, 0, 0, 0, 0, 0], [0.5, 0, 0, 0, 0, 0])
+    gen.set_target([0.2, 0, 0, 0, 0, 0], [0.5, 0, 0, 0, 0, 0])
+    out = run(gen, 3000)
+    x = out["pose"][:, 0]
+    assert x.max() <= 1.0 + 1e-9 and x.max() > 0.95  # it followed the line nearly to the face
+    assert out["done"][-1] and abs(out["velocity"][-1, 0]) < 1e-12
+    assert_within_limits(out["pose"], DT)
+
+
+def test_park_limits() -> None:
+    gen = TrajectoryGenerator(ENV, DT)
+    gen.set_limits_park(0.1, 0.5)
+    fraction_v, fraction_a = 0.1 / 1.0, 0.5 / 9.8
+    assert np.allclose(gen.velocity_limit, VMAX * fraction_v)
+    assert np.allclose(gen.acceleration_limit, AMAX * fraction_a)
+    assert gen.velocity_limit[3] == pytest.approx(3 * DEG)
+    park = np.array([0.0, 0.0, -0.5, 5 * DEG, 0.0, 0.0])
+    gen.set_target(park)
+    out = run(gen, 20000, until_done=True)
+    assert np.allclose(out["pose"][-1], park, atol=1e-9)
+    assert len(out["pose"]) * DT > 0.5 / 0.1
+    assert_within_limits(at_rest_before(np.zeros(6), out["pose"]), DT, VMAX * 0.1, AMAX * 0.5 / 9.8)
+    gen.set_limits()
+    assert np.allclose(gen.velocity_limit, VMAX)
+    with pytest.raises(ValueError, match="scale"):
+        gen.set_limits(1.5)
+
+
+def test_limits_cut_while_moving_fast_near_a_face() -> None:
+    gen = TrajectoryGenerator(ENV, DT)
+    gen.reset([0.6, 0, 0, 0, 0, 0], [0.9, 0, 0, 0, 0, 0])
+    gen.set_target([0.6, 0, 0, 0, 0, 0], [0.9, 0, 0, 0, 0, 0])
+    before = run(gen, 20)
+    gen.set_limits_park(0.1, 0.5)  # 0.5 m/s^2 cannot stop 0.9 m/s in the room left
+    after = run(gen, 20000, until_done=True)
+    poses = np.vstack([before["pose"], after["pose"]])
+    assert after["braking"].any()  # the full Table 1.2 limits stopped it
+    assert poses[:, 0].max() <= 1.0 + 1e-9
+    assert after["done"][-1] and not after["error"].any()
+    assert_within_limits(poses, DT)
+
+
+# --- invalid input ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("pose", "velocity", "age"),
+    [
+        ([math.nan, 0, 0, 0, 0, 0], None, 0.0),
+        ([0, 0, 0, 0, 0, 0], [0, math.inf, 0, 0, 0, 0], 0.0),
+        ([0, 0, 0, 0, 0], None, 0.0),
+        ("0 0 0 0 0 0", None, 0.0),
+        ([0, 0, 0, 0, 0, "1"], None, 0.0),
+        ([0, 0, 0, 0, 0, 10**400], None, 0.0),
+        (np.zeros((2, 3)), None, 0.0),
+        ([0, 0, 0, 0, 0, 0], [0.1] * 6, math.nan),
+    ],
+)
+def test_invalid_targets_are_rejected_and_the_move_goes_on(
+    pose: object, velocity: object, age: float
+) -> None:
+    gen = TrajectoryGenerator(ENV, DT)
+    target = [0.2, 0.1, -0.1, 0.1, 0.0, 0.0]
+    gen.set_target(target)
+    run(gen, 50)
+    report = gen.set_target(pose, velocity, age=age)  # type: ignore[arg-type]
+    assert not report.accepted and report.reason
+    out = run(gen, 3000, until_done=True)
+    assert np.all(np.isfinite(out["pose"])) and not out["error"].any()
+    assert np.allclose(out["pose"][-1], target, atol=1e-9)
+    assert not gen.reset([math.nan] * 6).accepted
+
+
+def test_a_ruckig_failure_holds_and_is_reported() -> None:
+    gen = TrajectoryGenerator(ENV, DT)
+    start = [0.1, 0, 0, 0, 0, 0]
+    assert gen.reset(start, [1e6, 0, 0, 0, 0, 0]).accepted  # finite, but no profile exists
+    out = run(gen, 5)
+    assert out["error"].all() and gen.last_error
+    assert np.allclose(out["pose"], start) and np.all(out["velocity"] == 0.0)
+    gen.set_target([0.2, 0, 0, 0, 0, 0])
+    out = run(gen, 2000, until_done=True)
+    assert not out["error"].any() and out["pose"][-1, 0] == pytest.approx(0.2, abs=1e-9)
+
+
+# --- properties ------------------------------------------------------------------------------
+
+positions = st.lists(
+    st.one_of(
+        st.floats(-1.3, 1.3),
+        st.sampled_from([-1.1, -1.0, -0.99, -0.95, 0.95, 0.99, 1.0, 1.1]),
+    ),
+    min_size=6,
+    max_size=6,
+).map(lambda xs: np.array(xs) * BOX)
+velocities = st.one_of(
+    st.none(),
+    st.lists(st.floats(-1.5, 1.5), min_size=6, max_size=6).map(lambda xs: np.array(xs) * VMAX),
+)
+syncs = st.sampled_from([None, Sync.INDEPENDENT, Sync.TIME, Sync.PHASE])
+commands = st.lists(
+    st.tuples(positions, velocities, syncs, st.one_of(st.integers(1, 400), st.just(2500))),
+    min_size=1,
+    max_size=8,
+)
+
+
+def replay(
+    start: Array, sequence: list[tuple[Array, Array | None, Sync | None, int]], limit_changes: bool
+) -> dict[str, Array]:
+    gen = TrajectoryGenerator(ENV, DT)
+    gen.reset(start)
+    parts = [{"pose": np.tile(start, (3, 1))}]
+    for k, (pose, velocity, sync, steps) in enumerate(sequence):
+        gen.set_target(pose, velocity, sync=sync)
+        if limit_changes and k % 2:
+            if k % 4 == 1:
+                gen.set_limits_park(0.1, 0.5)
+            else:
+                gen.set_limits(0.3 + 0.1 * k)
+        parts.append(run(gen, steps))
+    return {key: np.vstack([p[key] for p in parts if key in p]) for key in ("pose", "velocity")}
+
+
+@settings(deadline=None, max_examples=60)
+@given(positions.map(lambda p: np.clip(p, -BOX, BOX)), commands)
+def test_random_targets_never_leave_the_envelope_or_the_limits(
+    start: Array, sequence: list[tuple[Array, Array | None, Sync | None, int]]
+) -> None:
+    out = replay(start, sequence, limit_changes=False)
+    assert np.all(np.abs(out["pose"]) <= BOX + 1e-9)
+    assert np.all(np.abs(out["velocity"]) <= VMAX * (1 + 1e-9))
+    assert_within_limits(out["pose"], DT)
+
+
+@settings(deadline=None, max_examples=40)
+@given(positions.map(lambda p: np.clip(p, -BOX, BOX)), commands)
+def test_limit_changes_mid_move_never_leave_the_envelope(
+    start: Array, sequence: list[tuple[Array, Array | None, Sync | None, int]]
+) -> None:
+    out = replay(start, sequence, limit_changes=True)
+    assert np.all(np.abs(out["pose"]) <= BOX + 1e-9)
+    assert_within_limits(out["pose"], DT)  # the full Table 1.2 limits: what braking uses
+
+
+streams = st.lists(st.floats(-1.5, 1.5), min_size=6, max_size=6).map(
+    lambda xs: np.array([x if abs(x) >= 0.2 else 0.0 for x in xs]) * VMAX  # coasts <= 16 s
+)
+
+
+@settings(deadline=None, max_examples=40)
+@given(positions.map(lambda p: np.clip(p, -BOX, BOX)), streams)
+def test_a_stream_that_stops_anywhere_stays_in_the_envelope(start: Array, velocity: Array) -> None:
+    # on the line of the last sample, moving with it (as a followed stream is), then silence
+    probe = TrajectoryGenerator(ENV, DT).set_target(start, velocity)
+    gen = TrajectoryGenerator(ENV, DT)
+    gen.reset(probe.pose, probe.velocity)
+    gen.set_target(start, velocity)
+    poses = []
+    for _ in range(16_000):
+        s = gen.step()
+        poses.append(s.pose.copy())
+        if s.done and np.all(np.abs(s.velocity) < 1e-9):
+            break
+    assert s.done and np.all(np.abs(s.velocity) < 1e-9)  # stopped
+    assert np.all(np.abs(poses) <= BOX + 1e-9)  # inside
+    assert_within_limits(np.array(poses), DT)
