@@ -23,7 +23,9 @@ def compile_kernel(
         import numba
     except ImportError:  # pragma: no cover - numba is a declared dependency
         return None
-    jit = numba.njit(cache=True, nogil=True)
+    # the GIL is kept: the kernels run in the control loop's thread, and a released GIL lets a
+    # Zenoh callback in, which the loop then waits for (measured: benchmarks/loop.py)
+    jit = numba.njit(cache=True, nogil=False)
     for name in helpers:
         namespace[name] = jit(namespace[name])
     kernel: Callable[..., Any] = jit(namespace[main])

@@ -26,7 +26,7 @@ from motiond.kinematics import _setpoint
 from motiond.kinematics.forward import ForwardKinematics
 from motiond.kinematics.stewart import condition_number, jacobian
 from motiond.kinematics.workspace import clamp_pose
-from motiond.trajectory import TrajectoryGenerator
+from motiond.trajectory import StreamVelocityEstimator, TrajectoryGenerator
 from safety.modes import Mode, ModeMachine, Transition
 from safety.rules import InputMonitor, Reaction, SafetyLimits, Trip
 
@@ -106,6 +106,7 @@ class Controller:
         self.monitor = InputMonitor(safety_limits(config))
         self.modes = ModeMachine()
         self.trajectory = TrajectoryGenerator(config.envelope, self.period)
+        self.stream = StreamVelocityEstimator()
         c = config.control
         self.use_trajectory = c.trajectory
         self.force_feedforward = c.force_feedforward
@@ -351,6 +352,7 @@ class Controller:
             traj.set_limits_park(self.config.park.speed, self.config.park.acceleration)
             traj.set_target(self._zero6)
         elif mode == Mode.ENGAGED:
+            self.stream.reset()
             traj.set_limits()
             self._engaged_since = now
             self._command.received = now  # staleness counts from here
@@ -430,9 +432,15 @@ class Controller:
             )
         self._last_clamped = result.clamped
         target_rel = result.pose - self.neutral
-        velocity = cmd.velocity if cmd.has_velocity and not result.clamped else None
+        # a stream is followed, not stopped at every sample: the command's velocity, or one
+        # estimated from the stream's receive times (SPEC §5)
+        velocity: Array | None = (
+            cmd.velocity if cmd.has_velocity else self.stream.update(cmd.pose, cmd.received)
+        )
+        if result.clamped:
+            velocity = None  # on the boundary: come to rest there
         if self.use_trajectory:
-            self.trajectory.set_target(target_rel, velocity)
+            self.trajectory.set_target(target_rel, velocity, age=max(now - cmd.received, 0.0))
         else:  # raw setpoints, as the thesis did
             self._setpoint_b[:] = result.pose
             self._setpoint_vel[:] = velocity if velocity is not None else 0.0

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from types import FrameType
 from typing import Any
 
+import numpy as np
 import structlog
 
 from drivers import FaultInjector, open_driver
@@ -30,6 +31,8 @@ from motiond.loop import LoopStats, RealtimeOptions, RealtimeSetup, run_fixed_ra
 from motiond.protocol import Event, StateSnapshot
 from safety.modes import Mode
 
+#: how long another thread may hold the GIL once the loop asks for it (s)
+GIL_SWITCH_INTERVAL = 0.0001
 #: longest a shutdown park may take before the daemon gives up and drops isolation (s)
 SHUTDOWN_PARK_TIMEOUT = 120.0
 
@@ -58,6 +61,41 @@ def configure_logging(tty: bool) -> Any:
         cache_logger_on_first_use=True,
     )
     return structlog.get_logger("motiond")
+
+
+class CommandLatency:
+    """Times from a pose command to the valve command it changes (s), kept for the summary.
+
+    ``received``: from its arrival at the bridge (monotonic); ``sent``: from the client's own
+    ``stamp`` (wall clock, meaningful for a client on the same host).
+    """
+
+    SIZE = 200_000
+
+    def __init__(self) -> None:
+        self.received = np.zeros(self.SIZE)
+        self.sent = np.full(self.SIZE, np.nan)
+        self.count = 0
+
+    def record(self, command: Any, out_monotonic: float, out_wall: float) -> None:
+        i = self.count % self.SIZE
+        self.received[i] = out_monotonic - command.received
+        self.sent[i] = out_wall - command.stamp if command.stamp is not None else np.nan
+        self.count += 1
+
+    def summary(self) -> dict[str, float | int]:
+        n = min(self.count, self.SIZE)
+        if n == 0:
+            return {"commands": 0}
+        out: dict[str, float | int] = {"commands": self.count}
+        for name, data in (("received", self.received[:n]), ("sent", self.sent[:n])):
+            data = data[np.isfinite(data)]
+            if data.size:
+                p50, p99 = np.percentile(data, [50, 99])
+                out[f"command_latency_{name}_p50_s"] = float(p50)
+                out[f"command_latency_{name}_p99_s"] = float(p99)
+                out[f"command_latency_{name}_max_s"] = float(data.max())
+        return out
 
 
 class _Notifier:
@@ -104,6 +142,7 @@ class Daemon:
         self._shutdown_started: float | None = None
         self._last_watchdog = 0.0
         self._loop_summary: dict[str, Any] = {}
+        self.latency = CommandLatency()
 
     # --- signal handling -----------------------------------------------------------------
 
@@ -145,11 +184,13 @@ class Daemon:
         inputs = self.driver.read()
         io_time = time.monotonic() - t0
         inbox = bridge.inbox if bridge is not None else None
+        new_command = None
         if inbox is not None:
             cmd = inbox.latest_pose()
             if cmd is not None and cmd is not self._last_command:
                 self._last_command = cmd
                 ctl.command(cmd.pose, cmd.velocity, cmd.received)
+                new_command = cmd
             request = inbox.pop_request()
             if request is not None:
                 request.reply(self._serve(request.kind, request.payload, now))
@@ -167,7 +208,10 @@ class Daemon:
         outputs = ctl.cycle(inputs, now, overran)
         t1 = time.monotonic()
         self.driver.write(outputs)
-        io_time += time.monotonic() - t1
+        t2 = time.monotonic()
+        io_time += t2 - t1
+        if new_command is not None:  # SPEC §8: a pose command to the first valve command it changes
+            self.latency.record(new_command, t2, t2 + self._wall_offset)
         for kind, reason, values in ctl.events:
             event = Event(t=now - self._start, kind=kind, reason=reason, values=values)
             self._side_events.append(event)
@@ -276,6 +320,10 @@ class Daemon:
                     rate_hz=cfg.loop.rate_hz,
                 )
                 self.notifier.notify("READY=1")
+                # the loop waits for the GIL when it wakes: make other threads hand it over
+                # within GIL_SWITCH_INTERVAL instead of Python's default 5 ms
+                previous_switch = sys.getswitchinterval()
+                sys.setswitchinterval(GIL_SWITCH_INTERVAL)
                 with RealtimeSetup(self._realtime_options()) as rt:
                     for warning in rt.warnings:
                         self.log.warning("realtime", reason=warning)
@@ -284,6 +332,7 @@ class Daemon:
                         return self._cycle_once(now, overran, bridge)
 
                     run_fixed_rate(cycle, period, self.stats)
+                sys.setswitchinterval(previous_switch)
                 self.notifier.notify("STOPPING=1")
         finally:
             done.set()
@@ -293,7 +342,9 @@ class Daemon:
             for s, handler in previous.items():
                 signal.signal(s, handler)
         summary = self.stats.summary(cfg.loop.rate_hz)
-        self.log.info("stopped", mode=self.controller.mode.value, **summary)
+        self.log.info(
+            "stopped", mode=self.controller.mode.value, **summary, **self.latency.summary()
+        )
         return 0
 
     def _realtime_options(self) -> RealtimeOptions:

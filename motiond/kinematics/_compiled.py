@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from motiond._jit import compile_kernel
+
 Array = NDArray[np.float64]
 
 LINE_SEARCH_STEPS = 8
@@ -203,14 +205,6 @@ def load_kernel() -> Callable[..., Any] | None:
     global _KERNEL, _TRIED
     if not _TRIED:
         _TRIED = True
-        try:
-            import numba
-        except ImportError:  # pragma: no cover - numba is a declared dependency
-            return None
-        jit = numba.njit(cache=True, nogil=True, fastmath=False)
-        # compile the helpers first so fk_newton sees jitted callees
-        g = globals()
-        for name in ("_rotation", "_residual", "_pose_jacobian", "_solve6", "_damped_step"):
-            g[name] = jit(g[name])
-        _KERNEL = jit(fk_newton)
+        helpers = ("_rotation", "_residual", "_pose_jacobian", "_solve6", "_damped_step")
+        _KERNEL = compile_kernel(globals(), helpers, "fk_newton")
     return _KERNEL

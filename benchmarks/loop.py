@@ -1,0 +1,144 @@
+"""The control loop's timing at 1 kHz (and 2 kHz) on the simulated plant (SPEC §8).
+
+Runs, each ``--seconds`` long (default 60):
+
+1. baseline: the same fixed-rate runner with an empty cycle, in this process;
+2. the daemon engaged, a client streaming poses at 100 Hz;
+3. the same with a client flooding 5 kHz pose commands;
+4. the daemon at 2 kHz with the 100 Hz client.
+
+Prints period error (|wake-up - deadline|) p50/p99/p99.9/max, compute time (the controller's
+work, not the plant's step) p50/p99 and overruns, with the targets of issue #4 (p99 <= 150 us,
+p99.9 <= 500 us, compute p50 <= 150 us). ``python benchmarks/loop.py [--seconds S]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _daemon import DaemonProcess  # noqa: E402
+
+from motiond.client import Client  # noqa: E402
+from motiond.loop import LoopStats, RealtimeOptions, RealtimeSetup, run_fixed_rate  # noqa: E402
+
+
+def baseline(seconds: float, rate: float) -> dict[str, Any]:
+    """The runner with an empty cycle: what the OS gives a sleeping 1 kHz Python loop."""
+    stats = LoopStats(size=int(seconds * rate) + 10)
+    end = time.monotonic() + seconds
+
+    def cycle(now: float, overran: bool) -> float | None:
+        return None if now >= end else 0.0
+
+    with RealtimeSetup(RealtimeOptions()):
+        run_fixed_rate(cycle, 1.0 / rate, stats)
+    return stats.summary(rate)
+
+
+def stream(client: Client, rate: float, stop: threading.Event, sine: bool = True) -> int:
+    """Stream a slow sine in x at ``rate`` Hz until ``stop``; returns the count sent."""
+    period = 1.0 / rate
+    n = 0
+    start = next_t = time.monotonic()
+    while not stop.is_set():
+        t = time.monotonic() - start
+        x = 0.05 * math.sin(2 * math.pi * 0.5 * t) if sine else 0.0
+        client.send_pose([x, 0, 0, 0, 0, 0], [0.05 * math.pi * math.cos(math.pi * t), 0, 0, 0, 0, 0])
+        n += 1
+        next_t += period
+        delay = next_t - time.monotonic()
+        if delay > 0:
+            stop.wait(delay)
+        else:
+            next_t = time.monotonic()
+    return n
+
+
+def daemon_run(seconds: float, flood_hz: float | None, config: Path | None, tmp: Path, name: str) -> dict[str, Any]:
+    d = DaemonProcess(config, tmp / f"{name}.log")
+    stop = threading.Event()
+    sent = {"stream": 0, "flood": 0}
+    try:
+        with Client(d.endpoint) as c:
+            try:
+                c.engage("bench")
+            except Exception as exc:  # e.g. refused because the loop overruns: measure it in safe
+                print(f"{name}: engage refused: {exc}", file=sys.stderr)
+            deadline = time.monotonic() + 20
+            while c.status()["mode"] != "engaged" and time.monotonic() < deadline:
+                time.sleep(0.05)
+            threads = [threading.Thread(target=lambda: sent.__setitem__("stream", stream(c, 100.0, stop)))]
+            if flood_hz:
+                flooder = Client(d.endpoint)
+                threads.append(
+                    threading.Thread(target=lambda: sent.__setitem__("flood", stream(flooder, flood_hz, stop, sine=False)))
+                )
+            for t in threads:
+                t.start()
+            time.sleep(seconds)
+            stop.set()
+            for t in threads:
+                t.join()
+            mode = c.status()["mode"]
+            if flood_hz:
+                flooder.close()
+    finally:
+        summary = d.stop()
+    summary["mode_at_end"] = mode
+    summary["trips"] = d.trips()
+    summary["sent"] = sent
+    return summary
+
+
+def row(name: str, s: dict[str, Any]) -> str:
+    us = lambda k: s.get(k, math.nan) * 1e6  # noqa: E731
+    return (
+        f"| {name} | {us('period_error_p50_s'):.0f} | {us('period_error_p99_s'):.0f} | "
+        f"{us('period_error_p999_s'):.0f} | {us('period_error_max_s'):.0f} | {us('compute_p50_s'):.0f} | "
+        f"{us('compute_p99_s'):.0f} | {s.get('overruns', '')} / {s.get('cycles', '')} | {', '.join(s.get('trips', [])) or '-'} |"
+    )
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=60.0)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmpdir:
+        tmp = Path(tmpdir)
+        results = {"baseline: empty cycle, 1 kHz": baseline(args.seconds, 1000.0)}
+        results["daemon 1 kHz, 100 Hz client"] = daemon_run(args.seconds, None, None, tmp, "idle")
+        results["daemon 1 kHz, + 5 kHz flood"] = daemon_run(args.seconds, 5000.0, None, tmp, "flood")
+        fifo = tmp / "fifo.yaml"
+        fifo.write_text("loop:\n  fifo_priority: 80\n")
+        results["daemon 1 kHz SCHED_FIFO 80, 100 Hz client"] = daemon_run(args.seconds, None, fifo, tmp, "fifo")
+        results["daemon 1 kHz SCHED_FIFO 80, + 5 kHz flood"] = daemon_run(args.seconds, 5000.0, fifo, tmp, "fifo-flood")
+        cfg2k = tmp / "2k.yaml"
+        cfg2k.write_text("loop:\n  rate_hz: 2000\n")
+        results["daemon 2 kHz, 100 Hz client"] = daemon_run(args.seconds, None, cfg2k, tmp, "2k")
+    print(f"loop timing, {args.seconds:.0f} s per run (period error = |wake-up - deadline|; compute = controller only)\n")
+    print("| run | err p50 µs | err p99 µs | err p99.9 µs | err max µs | compute p50 µs | compute p99 µs | overruns / cycles | trips |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, s in results.items():
+        print(row(name, s))
+    b = results["baseline: empty cycle, 1 kHz"]
+    for name, s in list(results.items())[1:]:
+        ratio = s.get("period_error_p99_s", math.nan) / b["period_error_p99_s"]
+        print(f"\n{name}: p99 period error {ratio:.2f}x the baseline's; commands {s.get('commands')}, "
+              f"sent {s.get('sent')}, mode at end {s.get('mode_at_end')}")
+    for name, s in list(results.items())[1:5]:
+        ok = (s.get("period_error_p99_s", 1) <= 150e-6, s.get("period_error_p999_s", 1) <= 500e-6, s.get("compute_p50_s", 1) <= 150e-6)
+        print(f"targets {name}: p99 <= 150 us {'PASS' if ok[0] else 'FAIL'}, p99.9 <= 500 us {'PASS' if ok[1] else 'FAIL'}, "
+              f"compute p50 <= 150 us {'PASS' if ok[2] else 'FAIL'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
