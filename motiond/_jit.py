@@ -26,7 +26,9 @@ def compile_kernel(
     # the GIL is kept: the kernels run in the control loop's thread, and a released GIL lets a
     # Zenoh callback in, which the loop then waits for (measured: benchmarks/loop.py)
     jit = numba.njit(cache=True, nogil=False)
-    for name in helpers:
-        namespace[name] = jit(namespace[name])
+    for (
+        name
+    ) in helpers:  # a helper imported from a module that compiled it already: re-jit its source
+        namespace[name] = jit(getattr(namespace[name], "py_func", namespace[name]))
     kernel: Callable[..., Any] = jit(namespace[main])
     return kernel

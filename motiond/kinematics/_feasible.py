@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motiond._jit import compile_kernel
+from motiond.kinematics._compiled import _rotation
 
 Array = NDArray[np.float64]
 
@@ -81,19 +82,8 @@ def feasible_kernel(
         rel = pose[k] - neutral[k]
         if not abs(rel) <= envelope[k]:  # NaN fails too
             return False
-    cr, sr = math.cos(pose[3]), math.sin(pose[3])
-    cp, sp = math.cos(pose[4]), math.sin(pose[4])
-    cy, sy = math.cos(pose[5]), math.sin(pose[5])
     R = work[0:9].reshape((3, 3))
-    R[0, 0] = cp * cy
-    R[0, 1] = sr * sp * cy - cr * sy
-    R[0, 2] = cr * sp * cy + sr * sy
-    R[1, 0] = cp * sy
-    R[1, 1] = sr * sp * sy + cr * cy
-    R[1, 2] = cr * sp * sy - sr * cy
-    R[2, 0] = -sp
-    R[2, 1] = sr * cp
-    R[2, 2] = cr * cp
+    _rotation(pose, R)
     J = work[9:45].reshape((6, 6))
     for i in range(6):
         r0 = R[0, 0] * plat[i, 0] + R[0, 1] * plat[i, 1] + R[0, 2] * plat[i, 2]
@@ -139,5 +129,5 @@ def load_kernel() -> Callable[..., Any]:
     global _KERNEL, _TRIED
     if not _TRIED:
         _TRIED = True
-        _KERNEL = compile_kernel(globals(), ("_condition_jtj",), "feasible_kernel")
+        _KERNEL = compile_kernel(globals(), ("_rotation", "_condition_jtj"), "feasible_kernel")
     return _KERNEL if _KERNEL is not None else feasible_kernel

@@ -18,40 +18,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motiond._jit import compile_kernel
+from motiond.kinematics._compiled import _rotation, _solve6
 
 Array = NDArray[np.float64]
-
-
-def _solve(A: Array, b: Array, out: Array) -> bool:
-    """Gaussian elimination with partial pivoting of the 6x6 system A out = b (A, b destroyed)."""
-    for col in range(6):
-        piv = col
-        best = abs(A[col, col])
-        for r in range(col + 1, 6):
-            if abs(A[r, col]) > best:
-                best = abs(A[r, col])
-                piv = r
-        if best < 1e-300:
-            return False
-        if piv != col:
-            for k in range(6):
-                tmp = A[col, k]
-                A[col, k] = A[piv, k]
-                A[piv, k] = tmp
-            tmp = b[col]
-            b[col] = b[piv]
-            b[piv] = tmp
-        for r in range(col + 1, 6):
-            f = A[r, col] / A[col, col]
-            for k in range(col, 6):
-                A[r, k] -= f * A[col, k]
-            b[r] -= f * b[col]
-    for r in range(5, -1, -1):
-        s = b[r]
-        for k in range(r + 1, 6):
-            s -= A[r, k] * out[k]
-        out[r] = s / A[r, r]
-    return True
 
 
 def setpoint_kernel(
@@ -76,19 +45,10 @@ def setpoint_kernel(
     Returns False when J is singular (forces and masses then left unchanged).
     """
     m, ma, g, visc = body[0], body[4], body[5], body[6]
-    cr, sr = math.cos(pose[3]), math.sin(pose[3])
+    R = work[0:9].reshape((3, 3))
+    _rotation(pose, R)
     cp, sp = math.cos(pose[4]), math.sin(pose[4])
     cy, sy = math.cos(pose[5]), math.sin(pose[5])
-    R = work[0:9].reshape((3, 3))
-    R[0, 0] = cp * cy
-    R[0, 1] = sr * sp * cy - cr * sy
-    R[0, 2] = cr * sp * cy + sr * sy
-    R[1, 0] = cp * sy
-    R[1, 1] = sr * sp * sy + cr * cy
-    R[1, 2] = cr * sp * sy - sr * cy
-    R[2, 0] = -sp
-    R[2, 1] = sr * cp
-    R[2, 2] = cr * cp
     # twist and acceleration (eqs. 2.7, 2.8, 2.22)
     tw = work[9:15]
     ac = work[15:21]
@@ -164,7 +124,7 @@ def setpoint_kernel(
         for c in range(6):
             A[r, c] = J[c, r]  # J^T
         rhs[r] = wrench[r]
-    if not _solve(A, rhs, sol):
+    if not _solve6(A, rhs, sol):
         return False
     for i in range(6):
         l_ddot = jdt[i]
@@ -181,7 +141,7 @@ def setpoint_kernel(
             for c in range(6):
                 A[r, c] = J[r, c]
             rhs[r] = 1.0 if r == i else 0.0
-        if not _solve(A, rhs, col):
+        if not _solve6(A, rhs, col):
             return False
         s = m * (col[0] * col[0] + col[1] * col[1] + col[2] * col[2])
         for r in range(3):
@@ -200,5 +160,5 @@ def load_kernel() -> Callable[..., Any]:
     global _KERNEL, _TRIED
     if not _TRIED:
         _TRIED = True
-        _KERNEL = compile_kernel(globals(), ("_solve",), "setpoint_kernel")
+        _KERNEL = compile_kernel(globals(), ("_rotation", "_solve6"), "setpoint_kernel")
     return _KERNEL if _KERNEL is not None else setpoint_kernel
