@@ -181,9 +181,10 @@ class Client:
         """The daemon's effective config, SI units: ``reply["config"]``."""
         return self.call("srv/config")
 
-    def inject_fault(self, name: str, **params: Any) -> dict[str, Any]:
-        """Inject a fault of the simulated plant by name (``sim/fault``)."""
-        return self.call("sim/fault", {"fault": name, **params})
+    def inject_fault(self, fault: str, /, **params: Any) -> dict[str, Any]:
+        """Inject a fault of the simulated plant by name (``sim/fault``); ``params`` may
+        include a parameter called ``name`` (the ``switch`` fault's)."""
+        return self.call("sim/fault", {"fault": fault, **params})
 
     def clear_faults(self) -> dict[str, Any]:
         """Clear the simulated plant's faults (``sim/clear``)."""

@@ -243,3 +243,25 @@ def test_sigterm_parks_then_exits_zero(tmp_path: Path) -> None:
     assert code == 0
     modes = [e.get("to") for e in d.events() if e.get("event") == "mode"]
     assert modes[-2:] == ["parking", "safe"]
+
+
+def test_sim_fault_through_zenoh_trips_and_resets(daemon: Daemon) -> None:
+    """SPEC §5 sim/fault: a chicken switch injected by name latches fault; reset needs it cleared."""
+    with Client(daemon.endpoint) as c:
+        reply = c.inject_fault("switch", name="chicken_switch_1", state=True)
+        assert reply["ok"] and reply["injected"]["name"] == "chicken_switch_1"
+        wait_for(lambda: mode_of(c) == "fault", 2.0, "fault")
+        assert "chicken_switch" in c.status()["trips"]
+        with pytest.raises(Exception, match="chicken switch"):
+            c.reset()
+        c.clear_faults()
+        def reset_ok() -> bool:
+            try:
+                return bool(c.reset()["ok"])
+            except Exception:
+                return False
+        wait_for(reset_ok, 2.0, "reset once the switch is released")
+        wait_for(lambda: mode_of(c) == "safe", 1.0, "safe in the state (published at 100 Hz)")
+        assert c.status()["trips"] == []
+        with pytest.raises(Exception, match="unknown fault"):
+            c.inject_fault("no_such_fault")
