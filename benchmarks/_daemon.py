@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import socket
@@ -49,10 +50,8 @@ class DaemonProcess:
     def lines(self) -> list[dict[str, Any]]:
         out = []
         for line in self.log.read_text().splitlines():
-            try:
+            with contextlib.suppress(json.JSONDecodeError):
                 out.append(json.loads(line))
-            except json.JSONDecodeError:
-                pass
         return out
 
     def stop(self) -> dict[str, Any]:

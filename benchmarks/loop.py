@@ -24,10 +24,10 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _daemon import DaemonProcess  # noqa: E402
+from _daemon import DaemonProcess
 
-from motiond.client import Client  # noqa: E402
-from motiond.loop import LoopStats, RealtimeOptions, RealtimeSetup, run_fixed_rate  # noqa: E402
+from motiond.client import Client
+from motiond.loop import LoopStats, RealtimeOptions, RealtimeSetup, run_fixed_rate
 
 
 def baseline(seconds: float, rate: float) -> dict[str, Any]:
@@ -51,7 +51,9 @@ def stream(client: Client, rate: float, stop: threading.Event, sine: bool = True
     while not stop.is_set():
         t = time.monotonic() - start
         x = 0.05 * math.sin(2 * math.pi * 0.5 * t) if sine else 0.0
-        client.send_pose([x, 0, 0, 0, 0, 0], [0.05 * math.pi * math.cos(math.pi * t), 0, 0, 0, 0, 0])
+        client.send_pose(
+            [x, 0, 0, 0, 0, 0], [0.05 * math.pi * math.cos(math.pi * t), 0, 0, 0, 0, 0]
+        )
         n += 1
         next_t += period
         delay = next_t - time.monotonic()
@@ -62,7 +64,9 @@ def stream(client: Client, rate: float, stop: threading.Event, sine: bool = True
     return n
 
 
-def daemon_run(seconds: float, flood_hz: float | None, config: Path | None, tmp: Path, name: str) -> dict[str, Any]:
+def daemon_run(
+    seconds: float, flood_hz: float | None, config: Path | None, tmp: Path, name: str
+) -> dict[str, Any]:
     d = DaemonProcess(config, tmp / f"{name}.log")
     stop = threading.Event()
     sent = {"stream": 0, "flood": 0}
@@ -75,11 +79,17 @@ def daemon_run(seconds: float, flood_hz: float | None, config: Path | None, tmp:
             deadline = time.monotonic() + 20
             while c.status()["mode"] != "engaged" and time.monotonic() < deadline:
                 time.sleep(0.05)
-            threads = [threading.Thread(target=lambda: sent.__setitem__("stream", stream(c, 100.0, stop)))]
+            threads = [
+                threading.Thread(target=lambda: sent.__setitem__("stream", stream(c, 100.0, stop)))
+            ]
             if flood_hz:
                 flooder = Client(d.endpoint)
                 threads.append(
-                    threading.Thread(target=lambda: sent.__setitem__("flood", stream(flooder, flood_hz, stop, sine=False)))
+                    threading.Thread(
+                        target=lambda: sent.__setitem__(
+                            "flood", stream(flooder, flood_hz, stop, sine=False)
+                        )
+                    )
                 )
             for t in threads:
                 t.start()
@@ -99,7 +109,9 @@ def daemon_run(seconds: float, flood_hz: float | None, config: Path | None, tmp:
 
 
 def row(name: str, s: dict[str, Any]) -> str:
-    us = lambda k: s.get(k, math.nan) * 1e6  # noqa: E731
+    def us(key: str) -> float:
+        return float(s.get(key, math.nan)) * 1e6
+
     return (
         f"| {name} | {us('period_error_p50_s'):.0f} | {us('period_error_p99_s'):.0f} | "
         f"{us('period_error_p999_s'):.0f} | {us('period_error_max_s'):.0f} | {us('compute_p50_s'):.0f} | "
@@ -115,28 +127,46 @@ def main() -> int:
         tmp = Path(tmpdir)
         results = {"baseline: empty cycle, 1 kHz": baseline(args.seconds, 1000.0)}
         results["daemon 1 kHz, 100 Hz client"] = daemon_run(args.seconds, None, None, tmp, "idle")
-        results["daemon 1 kHz, + 5 kHz flood"] = daemon_run(args.seconds, 5000.0, None, tmp, "flood")
+        results["daemon 1 kHz, + 5 kHz flood"] = daemon_run(
+            args.seconds, 5000.0, None, tmp, "flood"
+        )
         fifo = tmp / "fifo.yaml"
         fifo.write_text("loop:\n  fifo_priority: 80\n")
-        results["daemon 1 kHz SCHED_FIFO 80, 100 Hz client"] = daemon_run(args.seconds, None, fifo, tmp, "fifo")
-        results["daemon 1 kHz SCHED_FIFO 80, + 5 kHz flood"] = daemon_run(args.seconds, 5000.0, fifo, tmp, "fifo-flood")
+        results["daemon 1 kHz SCHED_FIFO 80, 100 Hz client"] = daemon_run(
+            args.seconds, None, fifo, tmp, "fifo"
+        )
+        results["daemon 1 kHz SCHED_FIFO 80, + 5 kHz flood"] = daemon_run(
+            args.seconds, 5000.0, fifo, tmp, "fifo-flood"
+        )
         cfg2k = tmp / "2k.yaml"
         cfg2k.write_text("loop:\n  rate_hz: 2000\n")
         results["daemon 2 kHz, 100 Hz client"] = daemon_run(args.seconds, None, cfg2k, tmp, "2k")
-    print(f"loop timing, {args.seconds:.0f} s per run (period error = |wake-up - deadline|; compute = controller only)\n")
-    print("| run | err p50 µs | err p99 µs | err p99.9 µs | err max µs | compute p50 µs | compute p99 µs | overruns / cycles | trips |")
+    print(
+        f"loop timing, {args.seconds:.0f} s per run (period error = |wake-up - deadline|; compute = controller only)\n"
+    )
+    print(
+        "| run | err p50 µs | err p99 µs | err p99.9 µs | err max µs | compute p50 µs | compute p99 µs | overruns / cycles | trips |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for name, s in results.items():
         print(row(name, s))
     b = results["baseline: empty cycle, 1 kHz"]
     for name, s in list(results.items())[1:]:
         ratio = s.get("period_error_p99_s", math.nan) / b["period_error_p99_s"]
-        print(f"\n{name}: p99 period error {ratio:.2f}x the baseline's; commands {s.get('commands')}, "
-              f"sent {s.get('sent')}, mode at end {s.get('mode_at_end')}")
+        print(
+            f"\n{name}: p99 period error {ratio:.2f}x the baseline's; commands {s.get('commands')}, "
+            f"sent {s.get('sent')}, mode at end {s.get('mode_at_end')}"
+        )
     for name, s in list(results.items())[1:5]:
-        ok = (s.get("period_error_p99_s", 1) <= 150e-6, s.get("period_error_p999_s", 1) <= 500e-6, s.get("compute_p50_s", 1) <= 150e-6)
-        print(f"targets {name}: p99 <= 150 us {'PASS' if ok[0] else 'FAIL'}, p99.9 <= 500 us {'PASS' if ok[1] else 'FAIL'}, "
-              f"compute p50 <= 150 us {'PASS' if ok[2] else 'FAIL'}")
+        ok = (
+            s.get("period_error_p99_s", 1) <= 150e-6,
+            s.get("period_error_p999_s", 1) <= 500e-6,
+            s.get("compute_p50_s", 1) <= 150e-6,
+        )
+        print(
+            f"targets {name}: p99 <= 150 us {'PASS' if ok[0] else 'FAIL'}, p99.9 <= 500 us {'PASS' if ok[1] else 'FAIL'}, "
+            f"compute p50 <= 150 us {'PASS' if ok[2] else 'FAIL'}"
+        )
     return 0
 
 

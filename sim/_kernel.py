@@ -422,7 +422,9 @@ def load_kernel() -> dict[str, Callable[..., Any]] | None:
             return None
         from sim import hydraulics
 
-        jit = numba.njit(cache=True, nogil=False, fastmath=False)  # keeps the GIL: see motiond/_jit.py
+        jit = numba.njit(
+            cache=True, nogil=False, fastmath=False
+        )  # keeps the GIL: see motiond/_jit.py
         namespace: dict[str, Any] = {"__name__": __name__, "np": np, "math": math, "pp": pp}
         namespace.update({k: v for k, v in globals().items() if k.startswith("O_")})
         for name in _HELPERS:

@@ -5,6 +5,7 @@ Waits are polls against deadlines on what the daemon publishes, never fixed slee
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -44,7 +45,16 @@ class Daemon:
         self.log = tmp / "daemon.log"
         self._log = self.log.open("wb")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "motiond.cli", "run", "--config", str(CONFIG), "--listen", self.endpoint],
+            [
+                sys.executable,
+                "-m",
+                "motiond.cli",
+                "run",
+                "--config",
+                str(CONFIG),
+                "--listen",
+                self.endpoint,
+            ],
             stdout=self._log,
             stderr=subprocess.STDOUT,
             cwd=ROOT,
@@ -53,10 +63,8 @@ class Daemon:
     def events(self) -> list[dict[str, Any]]:
         out = []
         for line in self.log.read_text().splitlines():
-            try:
+            with contextlib.suppress(json.JSONDecodeError):
                 out.append(json.loads(line))
-            except json.JSONDecodeError:
-                pass
         return out
 
     def stop(self) -> int:
@@ -141,9 +149,11 @@ def test_comes_up_safe_and_parks_on_request(daemon: Daemon) -> None:
         wait_for(lambda: mode_of(c) == "engaged", 20.0, "engaged")
         target = [0.05, 0.0, -0.02, 0.0, 0.0, math.radians(2.0)]
         with Streamer(c, target):
+
             def reached() -> bool:
                 pose = c.status()["pose"]
                 return all(abs(p - q) < 0.002 for p, q in zip(pose, target, strict=True))
+
             wait_for(reached, 10.0, "the commanded pose")
             assert mode_of(c) == "engaged"
         c.park()
@@ -175,7 +185,11 @@ def test_hostile_commands_are_rejected_and_never_move_the_platform(daemon: Daemo
             ]
             for payload in hostile:
                 session.put("motiond/cmd/pose", payload)
-            wait_for(lambda: sum(e.get("kind") == "reject" for e in events) >= len(hostile), 5.0, "rejections")
+            wait_for(
+                lambda: sum(e.get("kind") == "reject" for e in events) >= len(hostile),
+                5.0,
+                "rejections",
+            )
         finally:
             session.close()
         reasons = [e["reason"] for e in events if e.get("kind") == "reject"]
@@ -215,7 +229,9 @@ def test_lost_client_makes_it_hold_then_park(daemon: Daemon) -> None:
     events: list[dict[str, Any]] = []
     with Client(daemon.endpoint) as c:
         c.subscribe_events(events.append)
-        proc = subprocess.Popen([sys.executable, "-c", CLIENT_SCRIPT, daemon.endpoint], stdout=subprocess.PIPE, cwd=ROOT)
+        proc = subprocess.Popen(
+            [sys.executable, "-c", CLIENT_SCRIPT, daemon.endpoint], stdout=subprocess.PIPE, cwd=ROOT
+        )
         try:
             assert proc.stdout is not None
             assert proc.stdout.readline().strip() == b"engaged"
@@ -255,11 +271,13 @@ def test_sim_fault_through_zenoh_trips_and_resets(daemon: Daemon) -> None:
         with pytest.raises(Exception, match="chicken switch"):
             c.reset()
         c.clear_faults()
+
         def reset_ok() -> bool:
             try:
                 return bool(c.reset()["ok"])
             except Exception:
                 return False
+
         wait_for(reset_ok, 2.0, "reset once the switch is released")
         wait_for(lambda: mode_of(c) == "safe", 1.0, "safe in the state (published at 100 Hz)")
         assert c.status()["trips"] == []

@@ -80,5 +80,7 @@ def test_hydraulic_frequency_and_routh_hurwitz_bound() -> None:
     assert bound > 0.03
     # the ramp-error design of eq. 4.113 inverts the ramp error of eq. 4.112
     kp = VALVE.ramp_error_gain(0.01, Kc, Kq)[0]
-    e_ss = (Kc[0] * VALVE.viscous_damping / VALVE.piston_area**2 + 1) / (kp * Kq[0] / VALVE.piston_area)
+    e_ss = (Kc[0] * VALVE.viscous_damping / VALVE.piston_area**2 + 1) / (
+        kp * Kq[0] / VALVE.piston_area
+    )
     assert e_ss == pytest.approx(0.01)

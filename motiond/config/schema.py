@@ -275,7 +275,10 @@ class LimitsConfig:
 
     condition_clamp: float = spec(30.0, None, lo=1.0, doc="cond(J) where commands are clamped")
     stroke_margin: float = spec(
-        0.030, "length", lo=0.0, doc="commands keep this clear of each stroke end (cushions, limit switches)"
+        0.030,
+        "length",
+        lo=0.0,
+        doc="commands keep this clear of each stroke end (cushions, limit switches)",
     )
     condition_trip: float = spec(60.0, None, lo=1.0, doc="cond(J) that trips")
     transducer_margin: float = spec(0.010, "length", lo=0.0, doc="beyond the length limits")
@@ -288,7 +291,9 @@ class LimitsConfig:
     command_stale_time: float = spec(0.100, "time", lo=0.0, lo_open=True)
     holding_time: float = spec(2.0, "time", lo=0.0, doc="holding -> parking")
     heartbeat_timeout: float = spec(0.010, "time", lo=0.0, lo_open=True)
-    overrun_limit: int = spec(20, None, lo=1, kind="int", doc="overruns within overrun_window that trip")
+    overrun_limit: int = spec(
+        20, None, lo=1, kind="int", doc="overruns within overrun_window that trip"
+    )
     overrun_window: int = spec(1000, None, lo=1, kind="int", doc="cycles")
 
 
@@ -342,9 +347,11 @@ class ControlConfig:
 
     law: str = spec("full", None, kind="str", doc="full | thesis")
     proportional_gain: float = spec(0.025, None, lo=0.0, doc="thesis Kp, m spool / m error")
-    gain_margin: float = spec(0.5, None, lo=0.0, lo_open=True, hi=1.0)
+    gain_margin: float = spec(0.2, None, lo=0.0, lo_open=True, hi=1.0)
     position_gain_max: float = spec(60.0, None, lo=0.0, lo_open=True, doc="1/s")
-    target_damping: float = spec(0.7, None, lo=0.0, hi=2.0, doc="xi_h reached with pressure feedback")
+    target_damping: float = spec(
+        0.7, None, lo=0.0, hi=2.0, doc="xi_h reached with pressure feedback"
+    )
     velocity_feedforward: bool = spec(True, None, kind="bool")
     flow_feedforward: bool = spec(True, None, kind="bool", doc="Q = A l̇_d + (V/β) Ṗ_d")
     force_feedforward: bool = spec(True, None, kind="bool", doc="inverse dynamics, eq. 4.78")

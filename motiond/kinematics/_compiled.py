@@ -46,7 +46,13 @@ def _residual(base: Array, plat: Array, lengths: Array, x: Array, R: Array, g: A
     for i in range(6):
         s = 0.0
         for k in range(3):
-            a = R[k, 0] * plat[i, 0] + R[k, 1] * plat[i, 1] + R[k, 2] * plat[i, 2] + x[k] - base[i, k]
+            a = (
+                R[k, 0] * plat[i, 0]
+                + R[k, 1] * plat[i, 1]
+                + R[k, 2] * plat[i, 2]
+                + x[k]
+                - base[i, k]
+            )
             s += a * a
         g[i] = math.sqrt(s) - lengths[i]
         cost += g[i] * g[i]
