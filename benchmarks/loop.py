@@ -3,9 +3,11 @@
 Runs, each ``--seconds`` long (default 60):
 
 1. baseline: the same fixed-rate runner with an empty cycle, in this process;
-2. the daemon engaged, a client streaming poses at 100 Hz;
-3. the same with a client flooding 5 kHz pose commands;
-4. the daemon at 2 kHz with the 100 Hz client.
+2. the daemon engaged, a client streaming poses at 100 Hz, and the same with a second client
+   flooding 5 kHz pose commands; each with SCHED_OTHER and with the loop at SCHED_FIFO 80;
+3. the same flood with the Zenoh bridge in the daemon's own process (``zenoh.bridge_process:
+   false``), the comparison that decided the default;
+4. the daemon at 2 kHz (FIFO 80) with the 100 Hz client.
 
 Prints period error (|wake-up - deadline|) p50/p99/p99.9/max, compute time (the controller's
 work, not the plant's step) p50/p99 and overruns, with the targets of issue #4 (p99 <= 150 us,
@@ -126,21 +128,28 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
         results = {"baseline: empty cycle, 1 kHz": baseline(args.seconds, 1000.0)}
-        results["daemon 1 kHz, 100 Hz client"] = daemon_run(args.seconds, None, None, tmp, "idle")
-        results["daemon 1 kHz, + 5 kHz flood"] = daemon_run(
-            args.seconds, 5000.0, None, tmp, "flood"
-        )
-        fifo = tmp / "fifo.yaml"
-        fifo.write_text("loop:\n  fifo_priority: 80\n")
-        results["daemon 1 kHz SCHED_FIFO 80, 100 Hz client"] = daemon_run(
-            args.seconds, None, fifo, tmp, "fifo"
-        )
-        results["daemon 1 kHz SCHED_FIFO 80, + 5 kHz flood"] = daemon_run(
-            args.seconds, 5000.0, fifo, tmp, "fifo-flood"
-        )
-        cfg2k = tmp / "2k.yaml"
-        cfg2k.write_text("loop:\n  rate_hz: 2000\n")
-        results["daemon 2 kHz, 100 Hz client"] = daemon_run(args.seconds, None, cfg2k, tmp, "2k")
+        configs = {
+            "fifo": "loop:\n  fifo_priority: 80\n",
+            "inproc": "zenoh:\n  bridge_process: false\n",
+            "inproc-fifo": "zenoh:\n  bridge_process: false\nloop:\n  fifo_priority: 80\n",
+            "2k": "loop:\n  rate_hz: 2000\n  fifo_priority: 80\n",
+        }
+        paths: dict[str | None, Path | None] = {None: None}
+        for name, text in configs.items():
+            path = tmp / f"{name}.yaml"
+            path.write_text(text)
+            paths[name] = path
+        runs: list[tuple[str, float | None, str | None]] = [
+            ("daemon 1 kHz, 100 Hz client", None, None),
+            ("daemon 1 kHz, + 5 kHz flood", 5000.0, None),
+            ("daemon 1 kHz FIFO 80, 100 Hz client", None, "fifo"),
+            ("daemon 1 kHz FIFO 80, + 5 kHz flood", 5000.0, "fifo"),
+            ("in-process bridge, + 5 kHz flood", 5000.0, "inproc"),
+            ("in-process bridge FIFO 80, + 5 kHz flood", 5000.0, "inproc-fifo"),
+            ("daemon 2 kHz FIFO 80, 100 Hz client", None, "2k"),
+        ]
+        for k, (label, flood, config) in enumerate(runs):
+            results[label] = daemon_run(args.seconds, flood, paths[config], tmp, f"run{k}")
     print(
         f"loop timing, {args.seconds:.0f} s per run (period error = |wake-up - deadline|; compute = controller only)\n"
     )
@@ -157,7 +166,7 @@ def main() -> int:
             f"\n{name}: p99 period error {ratio:.2f}x the baseline's; commands {s.get('commands')}, "
             f"sent {s.get('sent')}, mode at end {s.get('mode_at_end')}"
         )
-    for name, s in list(results.items())[1:5]:
+    for name, s in list(results.items())[1:7]:
         ok = (
             s.get("period_error_p99_s", 1) <= 150e-6,
             s.get("period_error_p999_s", 1) <= 500e-6,

@@ -133,7 +133,7 @@ park:                             # boarding pose: level, below neutral
 control:                          # the valve law (SPEC §4 step 7)
   law: full                       # full | thesis (x = Kp (l_d - l), eq. 4.105, raw setpoints)
   proportional_gain: 0.025        # thesis Kp, m of spool per m of length error
-  gain_margin: 0.5                # position gain = this x the Routh-Hurwitz bound (eq. 4.109)
+  gain_margin: 0.2                # position gain = this x the Routh-Hurwitz bound (eq. 4.109)
   position_gain_max: 60.0         # 1/s, cap of the scheduled position gain
   target_damping: 0.7             # hydraulic damping reached with pressure feedback
   velocity_feedforward: true
@@ -154,6 +154,7 @@ zenoh:
   prefix: motiond
   listen: tcp/127.0.0.1:7447      # peer mode, multicast scouting off
   state_rate_hz: 100.0
+  bridge_process: true            # Zenoh in its own process: its callbacks never take the loop's GIL
   session: {}                     # passed through to zenoh.Config for a lab network
 
 driver:

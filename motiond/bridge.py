@@ -209,7 +209,8 @@ class Bridge:
     ``sim_faults``: declare ``sim/fault`` and ``sim/clear`` (the simulated plant only).
     ``t0``: the daemon's start on the ``time.monotonic()`` clock, for the ``t`` of the
     events the bridge makes itself (default: now). ``reply_timeout``: s the loop has to
-    answer a request. ``config_mapping``: what ``srv/config`` replies (default:
+    answer a request. ``inbox``: where commands and requests go (default: a new
+    :class:`CommandInbox`). ``config_mapping``: what ``srv/config`` replies (default:
     ``config_to_mapping(config)``). The session is open once the constructor returns; ``close()`` (or
     leaving the ``with`` block, also on an exception) undeclares everything and closes it.
     """
@@ -223,13 +224,14 @@ class Bridge:
         t0: float | None = None,
         reply_timeout: float = REPLY_TIMEOUT,
         config_mapping: Mapping[str, Any] | None = None,
+        inbox: CommandInbox | None = None,
     ) -> None:
         self.config = config
         self.prefix = config.zenoh.prefix
         self.endpoints: list[str] = list(
             session_config(config.zenoh, listen).get("listen", {}).get("endpoints", [])
         )
-        self.inbox = CommandInbox()
+        self.inbox = CommandInbox() if inbox is None else inbox
         self.t0 = time.monotonic() if t0 is None else t0
         self.reply_timeout = reply_timeout
         self._envelope = config.envelope

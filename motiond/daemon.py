@@ -293,7 +293,9 @@ class Daemon:
 
     def run(self) -> int:
         from motiond.bridge import Bridge
+        from motiond.bridge_process import BridgeProcess
 
+        bridge_class: Any = BridgeProcess if self.config.zenoh.bridge_process else Bridge
         cfg = self.config
         period = 1.0 / cfg.loop.rate_hz
         self._loop_summary = self.stats.summary(cfg.loop.rate_hz)
@@ -301,14 +303,15 @@ class Daemon:
         done = threading.Event()
         side = threading.Thread(target=self._side, args=(done,), name="motiond-side", daemon=True)
         try:
-            with Bridge(
+            self._start = time.monotonic()
+            with bridge_class(
                 cfg,
                 listen=self.options.listen,
                 sim_faults=isinstance(self.driver, FaultInjector),
                 config_mapping=config_to_mapping(cfg),
+                t0=self._start,
             ) as bridge:
                 side.start()
-                self._start = time.monotonic()
                 self._wall_offset = time.time() - self._start
                 if self.options.duration is not None:
                     self._deadline = self._start + self.options.duration

@@ -324,6 +324,7 @@ class ZenohConfig:
     prefix: str = spec("motiond", None, kind="str")
     listen: str = spec("tcp/127.0.0.1:7447", None, kind="str")
     state_rate_hz: float = spec(100.0, "frequency", lo=0.0, lo_open=True, hi=2000.0)
+    bridge_process: bool = spec(True, None, kind="bool", doc="run the bridge in its own process")
     session: dict[str, Any] = spec({}, None, kind="mapping")
 
 
