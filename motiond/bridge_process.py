@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from motiond.bridge import Bridge, BridgeError, CommandInbox, Request
 from motiond.config import Config
 from motiond.protocol import Event, PoseCommand, StateSnapshot
+from safety.rules import TRIP_NAMES
 
 Array = NDArray[np.float64]
 
@@ -42,8 +43,8 @@ LOOP_KEYS = ("rate_hz", "period_error_p99_s", "compute_p50_s", "overruns")
 # pose slot: pose 6, velocity 6, has velocity, seq (nan: none), stamp (nan: none), received
 POSE_SIZE = 16
 # state slot: t, stamp, seq, mode, isolation, fk_iterations, fk_residual, condition, supply,
-# temperature, 8 arrays of 6, loop 4
-STATE_SCALARS = 10
+# temperature, trips (bit k: TRIP_NAMES[k]), 8 arrays of 6, loop 4
+STATE_SCALARS = 11
 STATE_SIZE = STATE_SCALARS + 8 * 6 + len(LOOP_KEYS)
 STARTUP_TIMEOUT = 30.0
 
@@ -184,7 +185,6 @@ class BridgeProcess:
         self._status: Any = ctx.Queue()
         self._stop = ctx.Event()
         self._values = np.zeros(STATE_SIZE)
-        self._last_trips: list[str] = []
         self._closed = False
         self.inbox = RemoteInbox(self._pose, self._requests, self._replies, self._clients)
         self.process = ctx.Process(
@@ -205,11 +205,18 @@ class BridgeProcess:
             daemon=True,
         )
         self.process.start()
-        try:
-            status = self._status.get(timeout=STARTUP_TIMEOUT)
-        except queue.Empty:
-            self.close()
-            raise BridgeError("the bridge process did not start") from None
+        deadline = time.monotonic() + STARTUP_TIMEOUT
+        status: Any = None
+        while status is None:
+            try:
+                status = self._status.get(timeout=0.1)
+            except queue.Empty:
+                if not self.process.is_alive() or time.monotonic() > deadline:
+                    code = self.process.exitcode
+                    self.close()
+                    raise BridgeError(
+                        f"the bridge process did not start (exit code {code})"
+                    ) from None
         if status != "ready":
             self.close()
             raise BridgeError(str(status))
@@ -227,6 +234,9 @@ class BridgeProcess:
         v[7] = state.condition
         v[8] = state.supply_pressure
         v[9] = state.fluid_temperature_c
+        v[10] = float(
+            sum(1 << TRIP_NAMES.index(name) for name in state.trips if name in TRIP_NAMES)
+        )
         i = STATE_SCALARS
         for arr in (
             state.pose,
@@ -244,13 +254,10 @@ class BridgeProcess:
             v[i] = float(state.loop.get(key, 0.0))
             i += 1
         self._state.write(v)
-        if state.trips != self._last_trips:  # rare: goes with the events
-            self._last_trips = list(state.trips)
-            self._events.put(("trips", self._last_trips))
 
     def offer_event(self, event: Event) -> None:
         """Queue an event for publication (never blocks)."""
-        self._events.put(("event", (event.t, event.kind, event.reason, dict(event.values))))
+        self._events.put((event.t, event.kind, event.reason, dict(event.values)))
 
     def close(self) -> None:
         """Stop the child (it closes its Zenoh session) and free the shared memory."""
@@ -327,7 +334,7 @@ class _ForwardingInbox(CommandInbox):
         self._clients_out.put((False, name))
 
 
-def _snapshot(v: Array, trips: list[str]) -> StateSnapshot:
+def _snapshot(v: Array) -> StateSnapshot:
     arrays = [v[STATE_SCALARS + 6 * k : STATE_SCALARS + 6 * (k + 1)].copy() for k in range(8)]
     i = STATE_SCALARS + 48
     loop: dict[str, float | int] = {k: float(v[i + j]) for j, k in enumerate(LOOP_KEYS)}
@@ -348,7 +355,7 @@ def _snapshot(v: Array, trips: list[str]) -> StateSnapshot:
         supply_pressure=float(v[8]),
         fluid_temperature_c=float(v[9]),
         isolation=bool(v[4] > 0.5),
-        trips=list(trips),
+        trips=[name for k, name in enumerate(TRIP_NAMES) if int(v[10]) >> k & 1],
         fk_iterations=int(v[5]),
         fk_residual=float(v[6]),
         condition=float(v[7]),
@@ -398,7 +405,6 @@ def _child_main(
     answering.start()
     buffer = np.zeros(STATE_SIZE)
     last_seq = -1.0
-    trips: list[str] = []
     period = 1.0 / config.zenoh.state_rate_hz
     try:
         with bridge:
@@ -406,14 +412,8 @@ def _child_main(
                 try:
                     item = events.get(timeout=period / 2)
                     while True:
-                        kind, body = item
-                        if kind == "trips":
-                            trips = body
-                        else:
-                            t, ev_kind, reason, values = body
-                            bridge.offer_event(
-                                Event(t=t, kind=ev_kind, reason=reason, values=values)
-                            )
+                        t, kind, reason, values = item
+                        bridge.offer_event(Event(t=t, kind=kind, reason=reason, values=values))
                         item = events.get_nowait()
                 except queue.Empty:
                     pass
@@ -422,7 +422,7 @@ def _child_main(
                 seq = state.read(buffer)
                 if seq > 0 and seq != last_seq:
                     last_seq = seq
-                    bridge.offer_state(_snapshot(buffer, trips))
+                    bridge.offer_state(_snapshot(buffer))
     finally:
         stop.set()
         answering.join(timeout=1.0)

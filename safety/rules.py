@@ -45,6 +45,28 @@ _SEVERITY = {
 }
 
 
+#: every trip name the rules below produce (the state object reports them; a test checks the list)
+TRIP_NAMES = (
+    "bad_frame",
+    "transducer_stale",
+    "transducer_range",
+    "transducer_rate",
+    "spool_feedback",
+    "chicken_switch",
+    "actuator_limit",
+    "platform_limit",
+    "fluid_level",
+    "fluid_temperature",
+    "pressure_filter",
+    "pilot_filter",
+    "supply_pressure_high",
+    "supply_pressure_low",
+    "fk_failure",
+    "singularity",
+    "loop_overruns",
+)
+
+
 @dataclass(frozen=True, slots=True)
 class Trip:
     """An active safety condition: ``name`` (stable identifier), its reaction, a one-line

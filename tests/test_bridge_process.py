@@ -13,7 +13,7 @@ import pytest
 from motiond.bridge_process import BridgeProcess, Seqlock
 from motiond.client import Client
 from motiond.config import load_config
-from motiond.protocol import StateSnapshot
+from motiond.protocol import Event, StateSnapshot
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -112,6 +112,21 @@ def test_commands_requests_state_and_liveliness_cross_the_process() -> None:
             assert states and states[-1]["mode"] == "engaged"
             assert states[-1]["trips"] == ["chicken_switch"]
             assert client.status()["isolation"] is True
+            events: list[dict[str, object]] = []
+            client.subscribe_events(events.append)
+            bridge.offer_event(
+                Event(
+                    t=2.0,
+                    kind="warning",
+                    reason="pilot filter clogged",
+                    values={"name": "pilot_filter"},
+                )
+            )
+            deadline = time.monotonic() + 5
+            while not events and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert events and events[0]["reason"] == "pilot filter clogged"
+            assert events[0]["name"] == "pilot_filter"
         finally:
             stop.set()
             player.join(timeout=2)
@@ -121,6 +136,6 @@ def test_a_port_in_use_is_a_clear_error() -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with (
         BridgeProcess(load_config(None), listen=endpoint),
-        pytest.raises(Exception, match="7447|address|Address|bind|listen"),
+        pytest.raises(Exception, match=r"(?i)address|bind|listen|in use"),
     ):
         BridgeProcess(load_config(None), listen=endpoint)

@@ -215,3 +215,16 @@ def test_shutdown_request_from_fluid_trip() -> None:
     assert m.mode == Mode.PARKING and m.shutdown_requested
     m.reached_park(7.0)
     assert m.mode == Mode.FAULT
+
+
+def test_every_trip_name_is_listed() -> None:
+    """TRIP_NAMES (what the state object can report) holds every name the rules produce."""
+    import re
+    from pathlib import Path
+
+    import safety.rules as rules
+
+    source = Path(rules.__file__).read_text()
+    produced = set(re.findall(r'Trip\(\s*"([a-z_]+)"', source))
+    produced |= {"pressure_filter", "pilot_filter"}  # built from the switch names
+    assert produced == set(rules.TRIP_NAMES)
