@@ -15,10 +15,9 @@ from drivers.base import (
     SwitchInputs,
 )
 
-#: name -> "module:Class"
+#: name -> "module:Class" (the CAN DAQ driver, ``can``, comes with the CAN bench issue)
 DRIVERS: dict[str, str] = {
     "sim": "drivers.sim:SimDriver",
-    "can": "drivers.can:CanDriver",
 }
 
 

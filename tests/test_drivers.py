@@ -1,0 +1,77 @@
+"""Drivers found by name; the sim driver's DAQ behaviour (timestamps, freshness, dead-man)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drivers import DriverError, DriverOutputs, driver_class, open_driver
+from drivers.sim import DEADMAN_TIMEOUT, SimDriver
+from motiond.config import load_config
+
+CONFIG = load_config(None)
+
+
+def test_drivers_are_found_by_name_and_unknown_names_are_refused() -> None:
+    assert driver_class("sim") is SimDriver
+    with pytest.raises(DriverError, match=r"driver 'dac': unknown; available: sim"):
+        driver_class("dac")
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_sim_driver_reads_what_the_plant_senses() -> None:
+    clock = Clock()
+    driver = open_driver("sim", CONFIG, seed=3, clock=clock)
+    assert isinstance(driver, SimDriver)
+    inputs = driver.read()
+    assert np.all(np.abs(inputs.actuator_lengths - 2.6022) < 1e-3)
+    assert inputs.pressure_diff == pytest.approx(np.full(6, -6.56e6), rel=0.01)  # SPEC §5
+    assert not inputs.isolation_feedback
+    out = DriverOutputs(isolation=True)
+    seq = inputs.sequence
+    clock.t = 0.001
+    driver.write(out)
+    assert driver.read().sequence == seq + 1
+    assert driver.read().stamp == pytest.approx(0.001)
+    assert driver.read().lengths_fresh.all()  # transducers update every 1 ms
+    assert driver.read().isolation_feedback
+
+
+def test_dead_man_drops_isolation_until_rearmed() -> None:
+    clock = Clock()
+    driver = SimDriver(CONFIG, seed=4, clock=clock)
+    on = DriverOutputs(isolation=True)
+    for k in range(5):
+        clock.t = 0.001 * (k + 1)
+        driver.write(on)
+    assert driver.read().isolation_feedback
+    clock.t += DEADMAN_TIMEOUT + 0.005  # the loop stalled: no refresh for 25 ms
+    driver.write(on)
+    assert driver.deadman_dropped and not driver.read().isolation_feedback
+    clock.t += 0.001
+    driver.write(on)  # refreshing again does not re-energise by itself
+    assert not driver.read().isolation_feedback
+    clock.t += 0.001
+    driver.write(DriverOutputs(isolation=False))  # re-armed
+    clock.t += 0.001
+    driver.write(on)
+    assert driver.read().isolation_feedback
+
+
+def test_fault_injection_by_name_with_clear_errors() -> None:
+    driver = SimDriver(CONFIG, seed=5)
+    injected = driver.inject_fault("transducer_stuck", {"actuator": 2})
+    assert injected["fault"] == "transducer_stuck" and injected["actuator"] == 2
+    with pytest.raises(ValueError, match="unknown fault 'melt'"):
+        driver.inject_fault("melt", {})
+    with pytest.raises(ValueError, match="actuator"):
+        driver.inject_fault("transducer_stuck", {"actuator": 9})
+    driver.clear_faults()
+    assert driver.plant.faults == []
