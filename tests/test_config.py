@@ -235,3 +235,14 @@ def test_exponent_floats_are_numbers(tmp_path: Path) -> None:
     config = load_config(path)
     assert config.actuators.stop_stiffness == 2.0e7
     assert config.actuators.cushion_bleed_area == pytest.approx(1.5e-5)
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "config").glob("*.yaml")), ids=lambda p: p.name)
+def test_every_shipped_config_loads(path: Path) -> None:
+    config = load_config(path)
+    assert config.geometry.geometry().neutral[2] < 0.0
+
+
+def test_thesis_controller_preset() -> None:
+    c = load_config(ROOT / "config" / "thesis-controller.yaml").control
+    assert (c.law, c.proportional_gain, c.trajectory) == ("thesis", 0.025, False)
