@@ -4,8 +4,12 @@ For the thesis preset (fixed Kp 0.025, joint space, raw setpoints) and the full 
 side by side: the four runs of thesis §4.4 fed as raw setpoints (0.15 m 1 Hz sine in x,
 10° 1 Hz sine about z, 0.1 m step in x, 10° step about z), frequency sweeps 0.1-10 Hz
 (5 mm in x, 0.25° about z) with the -3 dB bandwidth, the phase lag at 1 Hz and the peak gain,
-and for the full controller a 0.1 m step in x through the trajectory generator. Metrics come
-from the plant's true pose against the command. Runs in lockstep (plant time).
+and for the full controller a 0.1 m step in x through the trajectory generator; first, 4 s
+holding neutral (the thesis preset limit-cycles there). Metrics come from the plant's true
+pose against the command; forces are the plant's leg forces (Pc A - Ps a - B l̇), not the
+controller's setpoints. The sines start at full speed (a velocity step): their RMS error and
+peak force are taken after the first second, the start transient's peak force is listed too.
+Runs in lockstep (plant time); docs/control.md discusses the figures.
 
     python benchmarks/closed_loop.py [--quick] [--out DIR]   (DIR gets results.md and PNGs)
 """
@@ -31,7 +35,14 @@ from motiond.lockstep import Lockstep
 
 Array = NDArray[np.float64]
 
+#: the 10-90 % rise of a 0.1 m step at the envelope's jerk limit (50 m/s^3), s
+JERK_LIMITED_RISE_S = 0.187
 THESIS = {"bandwidth_x_hz": 2.3, "bandwidth_yaw_hz": 2.0, "rise_s": 0.15, "envelope_rise_s": 0.112}
+
+
+def _cell(value: float, freqs: Array) -> str:
+    """A table cell: 3 significant digits; a bandwidth beyond the sweep as "> f_max"."""
+    return f"> {freqs[-1]:.3g}" if math.isinf(value) else f"{value:.3g}"
 
 
 def preset(name: str, trajectory: bool = False) -> Config:
@@ -51,9 +62,14 @@ def _run(
     if not ls.engage(timeout=10.0):
         raise RuntimeError("did not engage")
     ls.recording = type(ls.recording)()
-    ls.run(source, duration)
+    plant = ls.driver.plant
+    forces = []  # the plant's leg forces f = Pc A - Ps a - B l̇ (+ cushions), not the setpoints
+    start = ls.t
+    while ls.t < start + duration - 1e-12:
+        ls.step(source(ls.t - start))
+        forces.append(plant.state.leg_forces)
     r = ls.recording
-    return np.array(r.t) - r.t[0], r.array("command"), r.array("true_pose"), r.array("forces")
+    return np.array(r.t) - r.t[0], r.array("command"), r.array("true_pose"), np.array(forces)
 
 
 def sine(axis: int, amplitude: float, frequency: float) -> Callable[[float], tuple[Array, Array]]:
@@ -137,16 +153,24 @@ def main() -> int:
     with ProcessPoolExecutor(max_workers=os.cpu_count() or 2) as pool:
         for name in ("thesis", "full"):
             res: dict[str, Any] = {}
+            t, _, true, forces = _run(preset(name), step(0, 0.0), 4.0)
+            m = t >= 1.0
+            horizontal = true[m, 0] - true[m, 0].mean()
+            spectrum = np.abs(np.fft.rfft(horizontal))
+            res["hold_x_rms_mm"] = float(np.std(true[m, 0]) * 1e3)
+            res["hold_x_freq_hz"] = float(np.fft.rfftfreq(m.sum(), t[1] - t[0])[spectrum.argmax()])
+            res["hold_force_max_n"] = float(np.abs(forces[m]).max())
             t, cmd, true, forces = _run(preset(name), sine(0, 0.15, 1.0), 5.0)
             m = t >= 1.0
             res["sine_x_rms_mm"] = float(np.sqrt(np.mean((true[m, 0] - cmd[m, 0]) ** 2)) * 1e3)
-            res["sine_x_force_max_n"] = float(np.abs(forces).max())
+            res["sine_x_force_max_n"] = float(np.abs(forces[m]).max())
+            res["sine_x_start_force_max_n"] = float(np.abs(forces[~m]).max())
             t, cmd, true, forces = _run(preset(name), sine(5, math.radians(10), 1.0), 5.0)
             m = t >= 1.0
             res["sine_yaw_rms_deg"] = float(
                 math.degrees(np.sqrt(np.mean((true[m, 5] - cmd[m, 5]) ** 2)))
             )
-            res["sine_yaw_force_max_n"] = float(np.abs(forces).max())
+            res["sine_yaw_force_max_n"] = float(np.abs(forces[m]).max())
             t, _, true, forces = _run(preset(name), step(0, 0.1), 1.5)
             res.update({f"step_x_{k}": v for k, v in step_metrics(t, true[:, 0], 0.1).items()})
             res["step_x_force_max_n"] = float(np.abs(forces).max())
@@ -182,9 +206,19 @@ def main() -> int:
         "|---|---|---|---|---|",
     ]
     spec = [
-        ("sine_x_rms_mm", "RMS error, 0.15 m 1 Hz sine in x (mm)", "~100", "<= 3"),
-        ("sine_x_force_max_n", "peak actuator force, that sine (N)", "", "<= 4000"),
+        ("hold_x_rms_mm", "holding neutral: RMS motion in x after 1 s (mm)", "", ""),
+        ("hold_x_freq_hz", "holding neutral: dominant frequency of that motion (Hz)", "", ""),
+        ("hold_force_max_n", "holding neutral: peak actuator force (N)", "", ""),
+        ("sine_x_rms_mm", "RMS error, 0.15 m 1 Hz sine in x, after 1 s (mm)", "", "<= 3"),
+        ("sine_x_force_max_n", "peak actuator force, that sine after 1 s (N)", "", "<= 4000"),
+        (
+            "sine_x_start_force_max_n",
+            "peak actuator force, first 1 s (starts at full speed) (N)",
+            "",
+            "",
+        ),
         ("sine_yaw_rms_deg", "RMS error, 10° 1 Hz sine about z (deg)", "", ""),
+        ("sine_yaw_force_max_n", "peak actuator force, that sine after 1 s (N)", "", ""),
         ("step_x_rise_s", "0.1 m raw step in x: 10-90 % rise (s)", "0.15", ""),
         ("step_x_overshoot_pct", "0.1 m raw step in x: overshoot (%)", "oscillatory", ""),
         ("step_x_force_max_n", "0.1 m raw step in x: peak force (N)", "", ""),
@@ -201,11 +235,13 @@ def main() -> int:
     ]
     for key, label, paper, target in spec:
         a, b = rows["thesis"][key], rows["full"][key]
-        lines.append(f"| {label} | {paper} | {a:.3g} | {b:.3g} | {target} |")
+        lines.append(f"| {label} | {paper} | {_cell(a, freqs)} | {_cell(b, freqs)} | {target} |")
     lines.append(
-        f"| 0.1 m step in x through the trajectory generator: rise (s) / overshoot (%) / peak force (N) | | | "
-        f"{traj_step['rise_s']:.3f} / {traj_step['overshoot_pct']:.2f} / {traj_step['force_max_n']:.0f} | "
-        f"<= {1.1 * THESIS['envelope_rise_s']:.3f} / <= 2 / <= 4000 |"
+        "| 0.1 m step in x through the trajectory generator: rise (s) / overshoot (%) / "
+        f"peak force (N) | | | {traj_step['rise_s']:.3f} / {traj_step['overshoot_pct']:.2f} / "
+        f"{traj_step['force_max_n']:.0f} | <= {1.1 * THESIS['envelope_rise_s']:.3f} (issue) or "
+        f"<= {1.1 * JERK_LIMITED_RISE_S:.3f} (1.1 x jerk-limited minimum {JERK_LIMITED_RISE_S}) "
+        "/ <= 2 / <= 4000 |"
     )
     table = "\n".join(lines)
     sweep_lines = [

@@ -15,8 +15,10 @@ mass and B l̇_d: the caller's force feed-forward, or the static load). The loop
 scheduled per actuator: K_v = margin · 2 ξ_h ω_h (1 + (K_c + G) B/A²), the Routh-Hurwitz bound
 of eq. 4.109 in velocity terms (K_v = Kp K_q / A), with ω_h and ξ_h of eq. 4.104 at the
 actuator's length and load mass M_i (:meth:`ValveLaw.schedule`). G is chosen so that ξ_h
-reaches ``target_damping``: pressure feedback acts as extra leakage K_c + G. Each term is
-switchable. Units SI, arrays in actuator order 1-6.
+reaches ``target_damping``: pressure feedback acts as extra leakage K_c + G. With the orifice
+inverse at the measured load pressure the valve's own K_c (eq. 4.102) is cancelled, so K_c = 0
+there and G supplies all the damping beyond B's. Each term is switchable. Units SI, arrays in
+actuator order 1-6. See docs/control.md for the tuning.
 
 The law is one scalar kernel, valid Python as written and compiled with numba; the tests
 check it against the vectorised relations of :mod:`motiond.hydraulics`.
@@ -127,7 +129,11 @@ def valve_law_kernel(
         Pd = (force_setpoints[i] + Ps * an) / A
         Plin = Pc if flags[F_LPC] != 0 else Pd
         x_prev = spool[i] * stroke
-        Kc = _flow_pressure_coefficient(x_prev, Plin, Ps, Pt, coef, U)
+        # the orifice inverse at the measured P_c cancels the valve's own K_c (eq. 4.102):
+        # with it, the damping comes from B and G alone
+        Kc = 0.0
+        if flags[F_LPC] == 0:
+            Kc = _flow_pressure_coefficient(x_prev, Plin, Ps, Pt, coef, U)
         M = load_mass[i]
         V = A * (lengths[i] - p[P_LMIN]) + p[P_VDEAD]
         V = max(V, p[P_VDEAD] * 0.1)
@@ -203,7 +209,7 @@ class ValveLaw:
         valve: ValveCylinder,
         law: str = "full",
         proportional_gain: float = 0.025,
-        gain_margin: float = 0.5,
+        gain_margin: float = 0.2,
         position_gain_max: float = 60.0,
         target_damping: float = 0.7,
         velocity_feedforward: bool = True,

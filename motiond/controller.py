@@ -37,6 +37,8 @@ ARRIVED_TRANSLATION = 0.002
 ARRIVED_ROTATION = math.radians(0.2)
 #: cycles between evaluations of cond(J) at the measured pose (an SVD: ~40 µs)
 CONDITION_EVERY = 10
+#: longest interval (s) between raw commands over which their velocities are differenced
+RAW_ACCELERATION_GAP = 0.1
 
 
 def safety_limits(config: Config) -> SafetyLimits:
@@ -138,6 +140,7 @@ class Controller:
         self._setpoint_vel = np.zeros(6)  # pose rates
         self._setpoint_acc = np.zeros(6)
         self._raw_pose = np.zeros(6)
+        self._raw_stamp = -math.inf  # when the last raw command with a velocity was applied
         self._last_clamped = False
         self._zero6 = np.zeros(6)
         self._in_cycle = False
@@ -443,8 +446,25 @@ class Controller:
             self.trajectory.set_target(target_rel, velocity, age=max(now - cmd.received, 0.0))
         else:  # raw setpoints, as the thesis did
             self._setpoint_b[:] = result.pose
-            self._setpoint_vel[:] = velocity if velocity is not None else 0.0
+            self._raw_setpoint_rates(velocity, now)
+
+    def _raw_setpoint_rates(self, velocity: Array | None, now: float) -> None:
+        """Raw setpoints: the command's velocity, and an acceleration estimated from two
+        successive command velocities (pose rates, m/s^2, rad/s^2) for the force and flow
+        feed-forward; zero without a velocity or after a gap of RAW_ACCELERATION_GAP."""
+        interval = now - self._raw_stamp
+        if velocity is None:
+            self._setpoint_vel[:] = 0.0
             self._setpoint_acc[:] = 0.0
+            self._raw_stamp = -math.inf
+            return
+        if 0.0 < interval <= RAW_ACCELERATION_GAP:
+            np.subtract(velocity, self._setpoint_vel, out=self._setpoint_acc)
+            self._setpoint_acc /= interval
+        else:
+            self._setpoint_acc[:] = 0.0
+        self._setpoint_vel[:] = velocity
+        self._raw_stamp = now
 
     def _setpoint_kinematics(self) -> None:
         """IK of the setpoint (eq. 2.5), l̇_d (eq. 2.26), the forces it needs (eq. 4.78) and the

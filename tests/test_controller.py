@@ -212,3 +212,31 @@ def test_thesis_preset_runs_raw_setpoints() -> None:
     true = ls.recording.array("true_pose")
     # it gets there (the thesis controller is marginally stable on this plant: docs/control.md)
     assert abs(np.mean(true[-300:, 0]) - 0.05) < 0.01
+
+
+def test_raw_setpoints_feed_forward_the_commands_acceleration() -> None:
+    """Raw setpoints with velocities: the acceleration is the difference of successive command
+    velocities, and the force setpoints are the inverse dynamics (eq. 4.78 + B l̇) with it."""
+    from motiond.kinematics.dynamics import inverse_dynamics
+
+    control = dataclasses.replace(CONFIG.control, trajectory=False)
+    config = dataclasses.replace(CONFIG, control=control)
+    ls = engaged(seed=3, config=config)
+    acc = 2.0  # m/s^2 along x, constant
+    start = ls.t
+    for _ in range(40):
+        t = ls.t - start
+        pose = np.array([0.5 * acc * t * t, 0, 0, 0, 0, 0])
+        ls.step((pose, np.array([acc * t, 0, 0, 0, 0, 0])))
+    ctl = ls.controller
+    setpoint_b = ctl.state.setpoint + ctl.neutral
+    twist = np.array([acc * (ls.t - ls.period - start), 0, 0, 0, 0, 0])
+    body, geometry, damping = ctl.body, ctl.geometry, ctl.valve.viscous_damping
+    expected = inverse_dynamics(
+        body, geometry, setpoint_b, twist, np.array([acc, 0, 0, 0, 0, 0]), viscous_damping=damping
+    )
+    at_rest_acc = inverse_dynamics(
+        body, geometry, setpoint_b, twist, np.zeros(6), viscous_damping=damping
+    )
+    assert ctl.state.force_setpoints == pytest.approx(expected, rel=1e-6, abs=1e-6)
+    assert np.abs(expected - at_rest_acc).max() > 100.0  # the acceleration term is not small

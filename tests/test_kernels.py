@@ -121,16 +121,20 @@ def test_valve_law_velocity_feedforward_gives_that_speed() -> None:
     assert flow == pytest.approx(VALVE.piston_area * v, rel=1e-9)
 
 
-def test_scheduled_gain_is_a_margin_of_the_routh_hurwitz_bound() -> None:
-    law = _law(pressure_feedback=False)
+@pytest.mark.parametrize("compensated", [True, False])
+def test_scheduled_gain_is_a_margin_of_the_routh_hurwitz_bound(compensated: bool) -> None:
+    """Eq. 4.109 with the valve's K_c (eq. 4.102) uncompensated; with the orifice inverse at
+    the measured load pressure the valve's K_c is cancelled and the bound has K_c = 0."""
+    law = _law(pressure_feedback=False, load_pressure_compensation=compensated)
     lengths = np.linspace(1.9, 3.0, 6)
     mass = np.linspace(20.0, 500.0, 6)
     law.schedule(mass)
     Ps = CONFIG.power_unit.supply_pressure
-    Pc = np.full(6, 7.2e6)
-    law.command(lengths, lengths, np.zeros(6), np.full(6, -500.0), Pc - Ps, Ps, 0.001)
+    force = np.full(6, -500.0)
+    Pc = (force + Ps * VALVE.annulus_area) / VALVE.piston_area  # = P_d: same linearisation
+    law.command(lengths, lengths, np.zeros(6), force, Pc - Ps, Ps, 0.001)
     x = np.zeros(6)  # linearised at the previous cycle's spool: centred on the first call
-    Kc = VALVE.flow_pressure_coefficient(x, Pc, Ps)
+    Kc = VALVE.flow_pressure_coefficient(x, Pc, Ps) if not compensated else np.zeros(6)
     Kq = VALVE.flow_gain(x, Pc, Ps)
     kp_bound = VALVE.routh_hurwitz_gain(lengths, mass, Kc, Kq)  # eq. 4.109, m/m
     kv_bound = kp_bound * Kq / VALVE.piston_area
@@ -149,8 +153,8 @@ def test_pressure_feedback_reaches_the_target_damping() -> None:
     Ps = CONFIG.power_unit.supply_pressure
     Pc = np.full(6, 7.2e6)
     law.command(lengths, lengths, np.zeros(6), np.full(6, -500.0), Pc - Ps, Ps, 0.001)
-    Kc = VALVE.flow_pressure_coefficient(np.zeros(6), Pc, Ps)  # at the previous (centred) spool
-    xi = VALVE.hydraulic_damping(lengths, mass, Kc + law.damping_gain)
+    # the orifice inverse at the measured P_c cancels the valve's K_c: G supplies it all
+    xi = VALVE.hydraulic_damping(lengths, mass, law.damping_gain)
     assert xi == pytest.approx(np.full(6, CONFIG.control.target_damping), rel=1e-9)
 
 
