@@ -32,3 +32,33 @@ def compile_kernel(
         namespace[name] = jit(getattr(namespace[name], "py_func", namespace[name]))
     kernel: Callable[..., Any] = jit(namespace[main])
     return kernel
+
+
+class KernelLoader:
+    """``load_kernel()`` of a kernel module: compiles on the first call, then returns the same.
+
+    Without numba it returns the plain-Python ``main`` (``plain_fallback``), or None for a
+    caller that has a faster numpy path of its own.
+    """
+
+    def __init__(
+        self,
+        namespace: dict[str, Any],
+        helpers: Iterable[str],
+        main: str,
+        plain_fallback: bool = True,
+    ) -> None:
+        self._namespace = namespace
+        self._helpers = tuple(helpers)
+        self._main = main
+        self._plain_fallback = plain_fallback
+        self._kernel: Callable[..., Any] | None = None
+        self._tried = False
+
+    def __call__(self) -> Any:
+        if not self._tried:
+            self._tried = True
+            self._kernel = compile_kernel(self._namespace, self._helpers, self._main)
+        if self._kernel is None and self._plain_fallback:
+            return self._namespace[self._main]
+        return self._kernel

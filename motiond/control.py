@@ -27,13 +27,11 @@ check it against the vectorised relations of :mod:`motiond.hydraulics`.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from motiond._jit import compile_kernel
+from motiond._jit import KernelLoader
 from motiond.hydraulics import MIN_DROP, ValveCylinder
 
 Array = NDArray[np.float64]
@@ -165,21 +163,10 @@ def valve_law_kernel(
     memory[0] = 1.0
 
 
-_KERNEL: Callable[..., Any] | None = None
-_TRIED = False
-
-
-def load_kernel() -> Callable[..., Any]:
-    """The compiled :func:`valve_law_kernel`, or the plain-Python one without numba."""
-    global _KERNEL, _TRIED
-    if not _TRIED:
-        _TRIED = True
-        _KERNEL = compile_kernel(
-            globals(),
-            ("_flow_gain", "_flow_pressure_coefficient", "_spool_for_flow"),
-            "valve_law_kernel",
-        )
-    return _KERNEL if _KERNEL is not None else valve_law_kernel
+#: the compiled :func:`valve_law_kernel` (or the plain one without numba)
+load_kernel = KernelLoader(
+    globals(), ("_flow_gain", "_flow_pressure_coefficient", "_spool_for_flow"), "valve_law_kernel"
+)
 
 
 class ValveLaw:

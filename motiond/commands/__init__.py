@@ -50,10 +50,10 @@ def load_config_arg(args: argparse.Namespace) -> Any:
         raise CommandError(str(exc)) from exc
 
 
-def parse_pose(values: Sequence[str], name: str = "pose") -> Array:
-    """``X Y Z ROLL PITCH YAW`` (m, m, m, deg, deg, deg) into a pose vector (m, rad)."""
+def parse_six(values: Sequence[str], name: str, what: str) -> Array:
+    """Six finite numbers (``what`` names them in the error), or a one-line error."""
     if len(values) != 6:
-        raise CommandError(f"{name}: expected 6 numbers X Y Z ROLL PITCH YAW, got {len(values)}")
+        raise CommandError(f"{name}: expected 6 numbers {what}, got {len(values)}")
     out = np.empty(6)
     for i, text in enumerate(values):
         try:
@@ -62,6 +62,12 @@ def parse_pose(values: Sequence[str], name: str = "pose") -> Array:
             raise CommandError(f"{name}: {text!r} is not a number") from None
         if not math.isfinite(out[i]):
             raise CommandError(f"{name}: {text!r} is not finite")
+    return out
+
+
+def parse_pose(values: Sequence[str], name: str = "pose") -> Array:
+    """``X Y Z ROLL PITCH YAW`` (m, m, m, deg, deg, deg) into a pose vector (m, rad)."""
+    out = parse_six(values, name, "X Y Z ROLL PITCH YAW")
     out[3:] = np.radians(out[3:])
     return out
 

@@ -25,6 +25,7 @@ from motiond.commands import (
     emit,
     load_config_arg,
     parse_pose,
+    parse_six,
     pose_for_output,
 )
 from motiond.kinematics.stewart import Geometry, jacobian, singular_values
@@ -73,21 +74,6 @@ def _pose_arg(geometry: Geometry, values: Sequence[str], frame: str, name: str =
 
 def _pose_out(geometry: Geometry, pose: Array, frame: str) -> list[float]:
     return pose_for_output(pose if frame == "base" else geometry.to_relative(pose))
-
-
-def _six(values: Sequence[str], name: str, what: str) -> Array:
-    """Six finite numbers, or a one-line error naming the first bad one."""
-    if len(values) != 6:
-        raise CommandError(f"{name}: expected 6 numbers {what}, got {len(values)}")
-    out = np.empty(6)
-    for i, text in enumerate(values):
-        try:
-            out[i] = float(text)
-        except ValueError:
-            raise CommandError(f"{name}: {text!r} is not a number") from None
-        if not math.isfinite(out[i]):
-            raise CommandError(f"{name}: {text!r} is not finite")
-    return out
 
 
 def _require_regular(check_condition: float, lengths: Array) -> None:
@@ -232,9 +218,13 @@ def _forces(args: argparse.Namespace) -> int:
 
     config, geometry, limits = _context(args)
     pose = _pose_arg(geometry, args.pose, args.frame)
-    twist = np.zeros(6) if args.twist is None else _six(args.twist, "--twist", "VX VY VZ WX WY WZ")
+    twist = (
+        np.zeros(6) if args.twist is None else parse_six(args.twist, "--twist", "VX VY VZ WX WY WZ")
+    )
     accel = (
-        np.zeros(6) if args.accel is None else _six(args.accel, "--accel", "AX AY AZ ALX ALY ALZ")
+        np.zeros(6)
+        if args.accel is None
+        else parse_six(args.accel, "--accel", "AX AY AZ ALX ALY ALZ")
     )
     twist[3:] = np.radians(twist[3:])
     accel[3:] = np.radians(accel[3:])

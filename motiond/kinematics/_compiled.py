@@ -9,13 +9,11 @@ plain Python, which is how the tests exercise them without the compiler.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from motiond._jit import compile_kernel
+from motiond._jit import KernelLoader
 
 Array = NDArray[np.float64]
 
@@ -202,15 +200,10 @@ def fk_newton(
     return iterations, worst
 
 
-_KERNEL: Callable[..., Any] | None = None
-_TRIED = False
-
-
-def load_kernel() -> Callable[..., Any] | None:
-    """The numba-compiled :func:`fk_newton` (cached on disk), or None without numba."""
-    global _KERNEL, _TRIED
-    if not _TRIED:
-        _TRIED = True
-        helpers = ("_rotation", "_residual", "_pose_jacobian", "_solve6", "_damped_step")
-        _KERNEL = compile_kernel(globals(), helpers, "fk_newton")
-    return _KERNEL
+#: the compiled :func:`fk_newton`, or None without numba (the numpy path is faster then)
+load_kernel = KernelLoader(
+    globals(),
+    ("_rotation", "_residual", "_pose_jacobian", "_solve6", "_damped_step"),
+    "fk_newton",
+    plain_fallback=False,
+)

@@ -9,13 +9,11 @@ needs no LAPACK. Valid Python as written; the tests compare it with the numpy pa
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from motiond._jit import compile_kernel
+from motiond._jit import KernelLoader
 from motiond.kinematics._compiled import _rotation
 
 Array = NDArray[np.float64]
@@ -120,14 +118,5 @@ def feasible_kernel(
     return _condition_jtj(A) <= condition_clamp
 
 
-_KERNEL: Callable[..., Any] | None = None
-_TRIED = False
-
-
-def load_kernel() -> Callable[..., Any]:
-    """The compiled :func:`feasible_kernel`, or the plain-Python one without numba."""
-    global _KERNEL, _TRIED
-    if not _TRIED:
-        _TRIED = True
-        _KERNEL = compile_kernel(globals(), ("_rotation", "_condition_jtj"), "feasible_kernel")
-    return _KERNEL if _KERNEL is not None else feasible_kernel
+#: the compiled :func:`feasible_kernel` (or the plain one without numba)
+load_kernel = KernelLoader(globals(), ("_rotation", "_condition_jtj"), "feasible_kernel")

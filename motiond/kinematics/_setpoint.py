@@ -11,13 +11,11 @@ Python as written (the tests run it uncompiled against the numpy functions).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from motiond._jit import compile_kernel
+from motiond._jit import KernelLoader
 from motiond.kinematics._compiled import _rotation, _solve6
 
 Array = NDArray[np.float64]
@@ -151,14 +149,5 @@ def setpoint_kernel(
     return True
 
 
-_KERNEL: Callable[..., Any] | None = None
-_TRIED = False
-
-
-def load_kernel() -> Callable[..., Any]:
-    """The compiled :func:`setpoint_kernel`, or the plain-Python one without numba."""
-    global _KERNEL, _TRIED
-    if not _TRIED:
-        _TRIED = True
-        _KERNEL = compile_kernel(globals(), ("_rotation", "_solve6"), "setpoint_kernel")
-    return _KERNEL if _KERNEL is not None else setpoint_kernel
+#: the compiled :func:`setpoint_kernel` (or the plain one without numba)
+load_kernel = KernelLoader(globals(), ("_rotation", "_solve6"), "setpoint_kernel")
