@@ -23,6 +23,7 @@ import contextlib
 import copy
 import json
 import logging
+import math
 import threading
 import time
 from collections import deque
@@ -350,8 +351,9 @@ class Bridge:
     # -- the loop's side: non-blocking ------------------------------------------------------
 
     def offer_state(self, state: StateSnapshot) -> None:
-        """Make ``state`` the latest state (published at ``state_rate_hz``, and ``status``)."""
+        """Make ``state`` the latest state (published now, and ``status``)."""
         self._state = state
+        self._wake.set()
 
     def offer_event(self, event: Event) -> None:
         """Queue ``event`` for ``{prefix}/events`` (the oldest is dropped beyond EVENT_QUEUE)."""
@@ -501,28 +503,27 @@ class Bridge:
     # -- the publisher thread -----------------------------------------------------------------
 
     def _publish_loop(self) -> None:
-        """State at ``state_rate_hz`` on absolute deadlines (only when a new one was offered),
-        events as soon as they are offered."""
-        period = self._period
-        deadline = time.monotonic() + period
+        """A state as soon as it is offered (the loop offers at ``state_rate_hz``; an
+        offer within 0.9 of a period of the last publication waits, to keep that rate), events as soon as offered."""
+        min_interval = 0.9 * self._period
+        last = -math.inf
         published: StateSnapshot | None = None
         while not self._stopping:
-            remaining = deadline - time.monotonic()
-            if remaining > 0.0:
-                self._wake.wait(remaining)
+            self._wake.wait(self._period)
             self._wake.clear()
             try:
                 self._flush_events()
-                now = time.monotonic()
-                if now >= deadline:
-                    state = self._state
-                    if state is not None and state is not published:
+                state = self._state
+                if state is not None and state is not published:
+                    hold = last + min_interval - time.monotonic()
+                    if hold > 0.0:
+                        time.sleep(hold)
+                        state = self._state
+                    if state is not None:
                         self._state_pub.put(state_to_json(state))
                         self.counters["states_published"] += 1
                         published = state
-                    deadline += period
-                    if deadline < now:  # late by more than a period: no burst to catch up
-                        deadline = now + period
+                        last = time.monotonic()
             except Exception:
                 self._error("publisher")
         try:

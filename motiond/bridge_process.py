@@ -47,6 +47,8 @@ POSE_SIZE = 16
 STATE_SCALARS = 11
 STATE_SIZE = STATE_SCALARS + 8 * 6 + len(LOOP_KEYS)
 STARTUP_TIMEOUT = 30.0
+#: s between the child's looks at the state slot (what a state waits before publication, at most)
+FORWARD_POLL = 0.001
 
 
 class Seqlock:
@@ -405,12 +407,11 @@ def _child_main(
     answering.start()
     buffer = np.zeros(STATE_SIZE)
     last_seq = -1.0
-    period = 1.0 / config.zenoh.state_rate_hz
     try:
         with bridge:
             while not stop.is_set() and os.getppid() == parent:
                 try:
-                    item = events.get(timeout=period / 2)
+                    item = events.get(timeout=FORWARD_POLL)
                     while True:
                         t, kind, reason, values = item
                         bridge.offer_event(Event(t=t, kind=kind, reason=reason, values=values))

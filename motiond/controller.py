@@ -35,6 +35,8 @@ Array = NDArray[np.float64]
 #: how close to the target pose counts as arrived (m, rad) when engaging or parking
 ARRIVED_TRANSLATION = 0.002
 ARRIVED_ROTATION = math.radians(0.2)
+#: s beyond distance / park speed after which a slow engage or park is reported
+MOVE_SLACK = 10.0
 #: cycles between evaluations of cond(J) at the measured pose (an SVD: ~40 µs)
 CONDITION_EVERY = 10
 #: longest interval (s) between raw commands over which their velocities are differenced
@@ -145,6 +147,10 @@ class Controller:
         self._zero6 = np.zeros(6)
         self._in_cycle = False
         self._pending_entry = False
+        self._target_rel = np.zeros(6)  # where engaging, holding or parking is going
+        self._trajectory_failed = False
+        self._move_deadline = math.inf
+        self._move_warned = False
         self._measured_b = self.neutral.copy()
         self._base = np.ascontiguousarray(self.geometry.base_joints)
         self._platform = np.ascontiguousarray(self.geometry.platform_joints)
@@ -361,14 +367,25 @@ class Controller:
             self._command.received = now  # staleness counts from here
             self._command.fresh = False
             traj.set_target(current)
-        elif mode == Mode.HOLDING:
-            traj.set_limits()
-            traj.set_target(current)
-        elif mode == Mode.PARKING:
-            traj.set_limits_park(self.config.park.speed, self.config.park.acceleration)
-            park = np.zeros(6)
-            park[2] = self.config.park.heave
-            traj.set_target(park)
+        elif mode in (Mode.HOLDING, Mode.PARKING):
+            if not self.use_trajectory:  # raw setpoints: the generator starts where they are
+                traj.reset(current, self._setpoint_vel)
+            if mode == Mode.HOLDING:
+                traj.set_limits()
+                self._target_rel[:] = current
+            else:
+                traj.set_limits_park(self.config.park.speed, self.config.park.acceleration)
+                self._target_rel[:] = 0.0
+                self._target_rel[2] = self.config.park.heave
+            traj.set_target(self._target_rel)
+        if mode == Mode.ENGAGING:
+            self._target_rel[:] = 0.0
+        if mode in (Mode.ENGAGING, Mode.PARKING):  # how long the move should take, with margin
+            distance = float(
+                np.max(np.abs(self._target_rel[:3] - self._measured_b[:3] + self.neutral[:3]))
+            )
+            self._move_deadline = now + distance / self.config.park.speed + MOVE_SLACK
+            self._move_warned = False
 
     def _arrived(self, target_rel: Array, pose_b: Array) -> bool:
         err = pose_b - self.neutral - target_rel
@@ -400,6 +417,21 @@ class Controller:
             self._transition(m.holding_expired(now), now)
         if self.use_trajectory or m.mode != Mode.ENGAGED:
             sample = self.trajectory.step()
+            if sample.error and not self._trajectory_failed:  # re-plan from where it is
+                self._trajectory_failed = True
+                self.events.append(
+                    (
+                        "warning",
+                        "trajectory generator failed: re-planning from the measured pose",
+                        {},
+                    )
+                )
+                self.trajectory.reset(pose_b - self.neutral)
+                if m.mode != Mode.ENGAGED:
+                    self.trajectory.set_target(self._target_rel)
+                sample = self.trajectory.step()
+            elif not sample.error:
+                self._trajectory_failed = False
             np.add(sample.pose, self.neutral, out=self._setpoint_b)
             self._setpoint_vel[:] = sample.velocity
             self._setpoint_acc[:] = sample.acceleration
@@ -407,13 +439,28 @@ class Controller:
         else:
             done = True
         mode = m.mode
+        if (
+            mode in (Mode.ENGAGING, Mode.PARKING)
+            and now > self._move_deadline
+            and not self._move_warned
+        ):
+            self._move_warned = True
+            self.events.append(
+                (
+                    "warning",
+                    f"{mode.value} is taking longer than expected",
+                    {
+                        "trajectory_done": bool(done),
+                        "pose": (pose_b - self.neutral).tolist(),
+                        "setpoint": (self._setpoint_b - self.neutral).tolist(),
+                        "target": self._target_rel.tolist(),
+                    },
+                )
+            )
         if done and mode == Mode.ENGAGING and self._arrived(self._zero6, pose_b):
             self._transition(m.reached_neutral(now), now)
-        elif done and mode == Mode.PARKING:
-            park = np.zeros(6)
-            park[2] = self.config.park.heave
-            if self._arrived(park, pose_b):
-                self._transition(m.reached_park(now), now)
+        elif done and mode == Mode.PARKING and self._arrived(self._target_rel, pose_b):
+            self._transition(m.reached_park(now), now)
         elif done and mode == Mode.HOLDING:
             self._transition(m.stopped(now), now)
 

@@ -10,6 +10,7 @@ network or on logging. SIGINT/SIGTERM park the platform, then the daemon exits 0
 from __future__ import annotations
 
 import collections
+import faulthandler
 import math
 import os
 import signal
@@ -300,10 +301,13 @@ class Daemon:
         period = 1.0 / cfg.loop.rate_hz
         self._loop_summary = self.stats.summary(cfg.loop.rate_hz)
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        # `kill -USR1 PID` writes every thread's stack to the log: for a daemon that seems stuck
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
         done = threading.Event()
         side = threading.Thread(target=self._side, args=(done,), name="motiond-side", daemon=True)
         try:
             self._start = time.monotonic()
+            self._wall_offset = time.time() - self._start
             with bridge_class(
                 cfg,
                 listen=self.options.listen,
@@ -312,7 +316,6 @@ class Daemon:
                 t0=self._start,
             ) as bridge:
                 side.start()
-                self._wall_offset = time.time() - self._start
                 if self.options.duration is not None:
                     self._deadline = self._start + self.options.duration
                 self.log.info(
