@@ -59,6 +59,9 @@ class DaemonProcess:
         self.proc.send_signal(signal.SIGTERM)
         try:
             self.proc.wait(timeout=90)
+        except subprocess.TimeoutExpired:  # report it, do not lose the other runs
+            self.proc.send_signal(signal.SIGUSR1)  # stacks into the log
+            time.sleep(1.0)
         finally:
             if self.proc.poll() is None:
                 self.proc.kill()

@@ -256,6 +256,7 @@ class Controller:
             sw.fluid_level,
         )
         trips += mon.check_supply(inputs.supply_pressure)
+        trips += mon.check_isolation(self.outputs.isolation, inputs.isolation_feedback)
         # forward kinematics, warm-started (SPEC §4 step 3)
         if np.all(np.isfinite(lengths)):
             sol = self.fk.solve(lengths)

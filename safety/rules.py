@@ -64,6 +64,7 @@ TRIP_NAMES = (
     "fk_failure",
     "singularity",
     "loop_overruns",
+    "isolation_lost",
 )
 
 
@@ -311,6 +312,20 @@ class InputMonitor:
                 )
             )
         return trips
+
+    def check_isolation(self, commanded: bool, energised: bool) -> list[Trip]:
+        """Isolation valves commanded on but reported off (the DAQ's dead-man dropped them, or
+        the relay chain opened): the platform is locked where it is -> latch fault."""
+        if commanded and not energised:
+            return [
+                Trip(
+                    "isolation_lost",
+                    Reaction.ISOLATE,
+                    "isolation valves dropped by the DAQ (enable not refreshed in time, or "
+                    "the safety relay opened)",
+                )
+            ]
+        return []
 
     def check_overruns(self, cycle: int, overran: bool) -> list[Trip]:
         """More than ``overrun_limit`` overruns within ``overrun_window`` cycles -> stop, park."""

@@ -240,3 +240,21 @@ def test_raw_setpoints_feed_forward_the_commands_acceleration() -> None:
     )
     assert ctl.state.force_setpoints == pytest.approx(expected, rel=1e-6, abs=1e-6)
     assert np.abs(expected - at_rest_acc).max() > 100.0  # the acceleration term is not small
+
+
+def test_a_stall_that_drops_the_dead_man_latches_fault() -> None:
+    """The DAQ drops isolation when the enable is not refreshed within 20 ms (SPEC §6): the
+    platform is then locked, so the controller must not go on as if it could move it."""
+    ls = engaged(seed=12)
+    hold_command(ls, np.array([0.02, 0, 0, 0, 0, 0]), 0.2)
+    ls.t += 0.030  # the loop stalls for 30 ms (plant time does not advance: a frozen process)
+    ls.step()  # the write after the stall: the simulated DAQ's dead-man has dropped the valves
+    assert ls.driver.deadman_dropped
+    ls.step()  # the next cycle sees the valves off while it commands them on
+    assert ls.controller.mode == Mode.FAULT
+    trips = [e for e in ls.recording.events if e[1] == "trip"]
+    assert trips[-1][3]["name"] == "isolation_lost"
+    assert not ls.controller.outputs.isolation
+    for _ in range(5):
+        ls.step()
+    assert ls.request("reset")["ok"]  # healthy again once the enable is re-armed (written off)

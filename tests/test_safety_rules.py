@@ -228,3 +228,11 @@ def test_every_trip_name_is_listed() -> None:
     produced = set(re.findall(r'Trip\(\s*"([a-z_]+)"', source))
     produced |= {"pressure_filter", "pilot_filter"}  # built from the switch names
     assert produced == set(rules.TRIP_NAMES)
+
+
+def test_isolation_lost_latches() -> None:
+    mon = InputMonitor(LIM)
+    assert mon.check_isolation(commanded=True, energised=True) == []
+    assert mon.check_isolation(commanded=False, energised=False) == []
+    trips = mon.check_isolation(commanded=True, energised=False)
+    assert [(t.name, t.reaction) for t in trips] == [("isolation_lost", Reaction.ISOLATE)]
