@@ -315,6 +315,7 @@ class Daemon:
                 config_mapping=config_to_mapping(cfg),
                 t0=self._start,
             ) as bridge:
+                self._helper_threads_priority()
                 side.start()
                 if self.options.duration is not None:
                     self._deadline = self._start + self.options.duration
@@ -352,6 +353,19 @@ class Daemon:
             "stopped", mode=self.controller.mode.value, **summary, **self.latency.summary()
         )
         return 0
+
+    def _helper_threads_priority(self) -> None:
+        """With SCHED_FIFO for the loop, the daemon's other threads (created from here on,
+        they inherit it) run at FIFO just below it: the loop waits for the GIL whenever one of
+        them holds it, and a holder preempted by ordinary processes would keep the loop waiting
+        (priority inversion through the GIL; measured: stalls past the DAQ's 20 ms dead-man).
+        The bridge's process, started before this, stays SCHED_OTHER."""
+        priority = self.config.loop.fifo_priority
+        if priority > 0:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(priority - 10, 1)))
+            except OSError as exc:
+                self.log.warning("realtime", reason=f"helper threads SCHED_FIFO: {exc.strerror}")
 
     def _realtime_options(self) -> RealtimeOptions:
         lp = self.config.loop
