@@ -261,10 +261,9 @@ class Controller:
         if np.all(np.isfinite(lengths)):
             sol = self.fk.solve(lengths)
             fk_ok, residual, iterations = sol.converged, sol.residual, sol.iterations
-            pose_b = sol.pose
         else:
             fk_ok, residual, iterations = False, math.inf, 0
-            pose_b = self.fk._last  # the last good pose
+        pose_b = self.fk.last_pose  # the solution, or the last good pose when it failed
         twist = self.estimator.update(pose_b, dt)
         if self._cycle % CONDITION_EVERY == 0:
             self._condition = condition_number(jacobian(self.geometry, pose_b))

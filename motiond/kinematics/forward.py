@@ -168,6 +168,11 @@ class ForwardKinematics:
             self._kernel = _compiled.load_kernel()
 
     @property
+    def last_pose(self) -> Array:
+        """The last converged pose (base frame); read-only view, overwritten by the next solve."""
+        return self._last
+
+    @property
     def compiled(self) -> bool:
         """True when the numba kernel is in use."""
         return self._kernel is not None
