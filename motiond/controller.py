@@ -24,7 +24,7 @@ from motiond.control import ValveLaw
 from motiond.estimator import VelocityEstimator
 from motiond.kinematics import _setpoint
 from motiond.kinematics.forward import ForwardKinematics
-from motiond.kinematics.stewart import condition_number, jacobian
+from motiond.kinematics.stewart import condition_number, inverse_kinematics, jacobian
 from motiond.kinematics.workspace import clamp_pose
 from motiond.trajectory import StreamVelocityEstimator, TrajectoryGenerator
 from safety.modes import Mode, ModeMachine, Transition
@@ -163,6 +163,37 @@ class Controller:
         self._load_mass = np.zeros(6)
         self._work = np.zeros(200)
         self._condition = condition_number(jacobian(self.geometry, self.neutral))
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Run every compiled kernel and lazy path once on scratch objects: numba compiles (or
+        loads from its cache) on the first call, which must not happen inside the loop."""
+        neutral = self.neutral
+        lengths = inverse_kinematics(self.geometry, neutral)
+        ForwardKinematics(self.geometry).solve(lengths)
+        out = [np.zeros(6) for _ in range(4)]
+        zero = np.zeros(6)
+        self._setpoint_kernel(
+            self._base,
+            self._platform,
+            neutral,
+            zero,
+            zero,
+            self._body_params,
+            True,
+            *out,
+            np.zeros(200),
+        )
+        ValveLaw(self.valve, law=self.law.law).command(
+            lengths, lengths, zero, np.full(6, -500.0), np.full(6, -6.5e6), 1.38e7, self.period
+        )
+        far = neutral.copy()
+        far[2] -= 0.95  # beyond the longest leg: the clamping search runs
+        clamp_pose(self.geometry, self.workspace, neutral, far)
+        scratch = TrajectoryGenerator(self.config.envelope, self.period)
+        scratch.set_target(np.full(6, 0.01), np.full(6, 0.01), age=0.001)
+        scratch.step()
+        StreamVelocityEstimator().update(zero, 0.0)
 
     # --- inputs from the edges ---------------------------------------------------------
 
