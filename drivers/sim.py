@@ -41,6 +41,10 @@ class SimDriver(Driver, FaultInjector):
         from sim.plant import Plant
 
         self.plant = Plant(config, seed=seed, compiled=compiled, relative_pose=relative_pose)
+        # one step and back: numba compiles (or loads its cache) on the first call, which must
+        # not happen in the loop's first cycle (it would stall past the dead-man)
+        self.plant.step(np.zeros(6), False, 1.0 / config.loop.rate_hz)
+        self.plant.reset(relative_pose)
         self.period = 1.0 / config.loop.rate_hz
         self._clock = clock if clock is not None else time.monotonic
         self.deadman_timeout = deadman_timeout
