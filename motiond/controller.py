@@ -168,7 +168,7 @@ class Controller:
     def _warm_up(self) -> None:
         """Run every compiled kernel and lazy path once on scratch objects: numba compiles (or
         loads from its cache) on the first call, which must not happen inside the loop."""
-        neutral = self.neutral
+        neutral = self.neutral.copy()  # writable, like the loop's arrays (numba types differ)
         lengths = inverse_kinematics(self.geometry, neutral)
         ForwardKinematics(self.geometry).solve(lengths)
         out = [np.zeros(6) for _ in range(4)]
