@@ -47,8 +47,8 @@ POSE_SIZE = 16
 STATE_SCALARS = 11
 STATE_SIZE = STATE_SCALARS + 8 * 6 + len(LOOP_KEYS)
 STARTUP_TIMEOUT = 30.0
-#: s between the child's looks at the state slot (what a state waits before publication, at most)
-FORWARD_POLL = 0.001
+#: s the child waits for a state or an event before it checks whether it should stop
+FORWARD_WAIT = 0.05
 
 
 class Seqlock:
@@ -186,6 +186,7 @@ class BridgeProcess:
         self._clients: Any = ctx.Queue()
         self._status: Any = ctx.Queue()
         self._stop = ctx.Event()
+        self._ready = ctx.Semaphore(0)  # released on every state and event: wakes the child
         self._values = np.zeros(STATE_SIZE)
         self._closed = False
         self.inbox = RemoteInbox(self._pose, self._requests, self._replies, self._clients)
@@ -201,6 +202,7 @@ class BridgeProcess:
                 self._state.name,
                 (self._requests, self._replies, self._events, self._clients, self._status),
                 self._stop,
+                self._ready,
                 os.getpid(),
             ),
             name="motiond-bridge",
@@ -256,10 +258,12 @@ class BridgeProcess:
             v[i] = float(state.loop.get(key, 0.0))
             i += 1
         self._state.write(v)
+        self._ready.release()
 
     def offer_event(self, event: Event) -> None:
         """Queue an event for publication (never blocks)."""
         self._events.put((event.t, event.kind, event.reason, dict(event.values)))
+        self._ready.release()
 
     def close(self) -> None:
         """Stop the child (it closes its Zenoh session) and free the shared memory."""
@@ -375,6 +379,7 @@ def _child_main(
     state_name: str,
     queues: tuple[Any, Any, Any, Any, Any],
     stop: Any,
+    ready: Any,
     parent: int,
 ) -> None:
     """The bridge process: run the Bridge, forward both ways until told to stop."""
@@ -410,8 +415,9 @@ def _child_main(
     try:
         with bridge:
             while not stop.is_set() and os.getppid() == parent:
+                ready.acquire(timeout=FORWARD_WAIT)  # a state or an event was handed over
                 try:
-                    item = events.get(timeout=FORWARD_POLL)
+                    item = events.get_nowait()
                     while True:
                         t, kind, reason, values = item
                         bridge.offer_event(Event(t=t, kind=kind, reason=reason, values=values))
