@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motiond.config import Config, load_config
+from motiond.demos import sine
 from motiond.lockstep import Lockstep
 
 Array = NDArray[np.float64]
@@ -70,18 +71,6 @@ def _run(
         forces.append(plant.state.leg_forces)
     r = ls.recording
     return np.array(r.t) - r.t[0], r.array("command"), r.array("true_pose"), np.array(forces)
-
-
-def sine(axis: int, amplitude: float, frequency: float) -> Callable[[float], tuple[Array, Array]]:
-    w = 2 * math.pi * frequency
-
-    def at(t: float) -> tuple[Array, Array]:
-        p, v = np.zeros(6), np.zeros(6)
-        p[axis] = amplitude * math.sin(w * t)
-        v[axis] = amplitude * w * math.cos(w * t)
-        return p, v
-
-    return at
 
 
 def step(axis: int, amplitude: float) -> Callable[[float], tuple[Array, Array]]:

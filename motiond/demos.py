@@ -25,7 +25,8 @@ Array = NDArray[np.float64]
 COMMAND_PERIOD = 0.01  # s: demos stream at 100 Hz, like a typical client
 
 
-def _sine(axis: int, amplitude: float, frequency: float) -> Callable[[float], tuple[Array, Array]]:
+def sine(axis: int, amplitude: float, frequency: float) -> Callable[[float], tuple[Array, Array]]:
+    """Pose and velocity of ``amplitude sin(2 pi frequency t)`` on one axis (neutral-relative)."""
     w = 2.0 * math.pi * frequency
 
     def at(t: float) -> tuple[Array, Array]:
@@ -57,9 +58,9 @@ def _tour(t: float) -> tuple[Array, Array]:
 
 #: name -> (maneuver, duration s, what it is)
 DEMOS: dict[str, tuple[Callable[[float], tuple[Array, Array]], float, str]] = {
-    "thesis-sine-x": (_sine(0, 0.15, 1.0), 5.0, "0.15 m, 1 Hz sine in x (Figs. 4.46-4.51)"),
+    "thesis-sine-x": (sine(0, 0.15, 1.0), 5.0, "0.15 m, 1 Hz sine in x (Figs. 4.46-4.51)"),
     "thesis-sine-yaw": (
-        _sine(5, math.radians(10.0), 1.0),
+        sine(5, math.radians(10.0), 1.0),
         5.0,
         "10°, 1 Hz sine about z (Figs. 4.52-4.57)",
     ),

@@ -37,6 +37,29 @@ def _rotation(x: Array, R: Array) -> None:
     R[2, 2] = cr * cp
 
 
+def _leg(
+    base: Array, plat: Array, x: Array, R: Array, i: int, J: Array
+) -> tuple[float, float, float, float, float, float, float]:
+    """Leg i at pose x with R of eq. 2.4: row i of J (eq. 2.15) into J; returns
+    (R p_i, n_i, l_i) as seven floats (n_i = 0 for a zero-length leg)."""
+    r0 = R[0, 0] * plat[i, 0] + R[0, 1] * plat[i, 1] + R[0, 2] * plat[i, 2]
+    r1 = R[1, 0] * plat[i, 0] + R[1, 1] * plat[i, 1] + R[1, 2] * plat[i, 2]
+    r2 = R[2, 0] * plat[i, 0] + R[2, 1] * plat[i, 1] + R[2, 2] * plat[i, 2]
+    a0 = r0 + x[0] - base[i, 0]
+    a1 = r1 + x[1] - base[i, 1]
+    a2 = r2 + x[2] - base[i, 2]
+    length = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    inv = 1.0 / length if length > 0.0 else 0.0
+    n0, n1, n2 = a0 * inv, a1 * inv, a2 * inv
+    J[i, 0] = n0
+    J[i, 1] = n1
+    J[i, 2] = n2
+    J[i, 3] = r1 * n2 - r2 * n1
+    J[i, 4] = r2 * n0 - r0 * n2
+    J[i, 5] = r0 * n1 - r1 * n0
+    return r0, r1, r2, n0, n1, n2, length
+
+
 def _residual(base: Array, plat: Array, lengths: Array, x: Array, R: Array, g: Array) -> float:
     """g_i = ||R p_i + d - b_i|| - l_i (eq. 2.32) into g; returns sum g_i^2."""
     _rotation(x, R)

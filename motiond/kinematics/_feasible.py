@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motiond._jit import KernelLoader
-from motiond.kinematics._compiled import _rotation
+from motiond.kinematics._compiled import _leg, _rotation
 
 Array = NDArray[np.float64]
 
@@ -84,16 +84,9 @@ def feasible_kernel(
     _rotation(pose, R)
     J = work[9:45].reshape((6, 6))
     for i in range(6):
-        r0 = R[0, 0] * plat[i, 0] + R[0, 1] * plat[i, 1] + R[0, 2] * plat[i, 2]
-        r1 = R[1, 0] * plat[i, 0] + R[1, 1] * plat[i, 1] + R[1, 2] * plat[i, 2]
-        r2 = R[2, 0] * plat[i, 0] + R[2, 1] * plat[i, 1] + R[2, 2] * plat[i, 2]
-        a0 = r0 + pose[0] - base[i, 0]
-        a1 = r1 + pose[1] - base[i, 1]
-        a2 = r2 + pose[2] - base[i, 2]
-        length = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        _, _, _, n0, n1, n2, length = _leg(base, plat, pose, R, i, J)
         if not (length >= length_min and length <= length_max):
             return False
-        n0, n1, n2 = a0 / length, a1 / length, a2 / length
         if n0 * base_axes[i, 0] + n1 * base_axes[i, 1] + n2 * base_axes[i, 2] < joint_cos_min:
             return False
         # platform mount axis turns with the platform: R u_i; the leg leaves it along -n
@@ -102,12 +95,6 @@ def feasible_kernel(
         u2 = R[2, 0] * plat_axes[i, 0] + R[2, 1] * plat_axes[i, 1] + R[2, 2] * plat_axes[i, 2]
         if -(n0 * u0 + n1 * u1 + n2 * u2) < joint_cos_min:
             return False
-        J[i, 0] = n0
-        J[i, 1] = n1
-        J[i, 2] = n2
-        J[i, 3] = r1 * n2 - r2 * n1
-        J[i, 4] = r2 * n0 - r0 * n2
-        J[i, 5] = r0 * n1 - r1 * n0
     A = work[45:81].reshape((6, 6))
     for r in range(6):
         for c in range(6):
@@ -119,4 +106,4 @@ def feasible_kernel(
 
 
 #: the compiled :func:`feasible_kernel` (or the plain one without numba)
-load_kernel = KernelLoader(globals(), ("_rotation", "_condition_jtj"), "feasible_kernel")
+load_kernel = KernelLoader(globals(), ("_rotation", "_leg", "_condition_jtj"), "feasible_kernel")

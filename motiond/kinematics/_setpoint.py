@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motiond._jit import KernelLoader
-from motiond.kinematics._compiled import _rotation, _solve6
+from motiond.kinematics._compiled import _leg, _rotation, _solve6
 
 Array = NDArray[np.float64]
 
@@ -70,21 +70,8 @@ def setpoint_kernel(
     jdt = work[57:63]  # J̇ twist
     wx, wy, wz = tw[3], tw[4], tw[5]
     for i in range(6):
-        r0 = R[0, 0] * plat[i, 0] + R[0, 1] * plat[i, 1] + R[0, 2] * plat[i, 2]
-        r1 = R[1, 0] * plat[i, 0] + R[1, 1] * plat[i, 1] + R[1, 2] * plat[i, 2]
-        r2 = R[2, 0] * plat[i, 0] + R[2, 1] * plat[i, 1] + R[2, 2] * plat[i, 2]
-        a0 = r0 + pose[0] - base[i, 0]
-        a1 = r1 + pose[1] - base[i, 1]
-        a2 = r2 + pose[2] - base[i, 2]
-        length = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-        n0, n1, n2 = a0 / length, a1 / length, a2 / length
+        r0, r1, r2, n0, n1, n2, length = _leg(base, plat, pose, R, i, J)
         lengths[i] = length
-        J[i, 0] = n0
-        J[i, 1] = n1
-        J[i, 2] = n2
-        J[i, 3] = r1 * n2 - r2 * n1
-        J[i, 4] = r2 * n0 - r0 * n2
-        J[i, 5] = r0 * n1 - r1 * n0
         # ȧ = v + ω × Rp, l̇ = n · ȧ, (J̇ twist) = n · (ω × (ω × Rp)) + (|ȧ|² - l̇²) / l
         c0 = wy * r2 - wz * r1
         c1 = wz * r0 - wx * r2
@@ -150,4 +137,4 @@ def setpoint_kernel(
 
 
 #: the compiled :func:`setpoint_kernel` (or the plain one without numba)
-load_kernel = KernelLoader(globals(), ("_rotation", "_solve6"), "setpoint_kernel")
+load_kernel = KernelLoader(globals(), ("_rotation", "_leg", "_solve6"), "setpoint_kernel")
