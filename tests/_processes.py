@@ -62,16 +62,27 @@ class Bench:
         self._tmp = tmp
         self._files = [self.daq_log.open("wb")]
         self.procs: list[subprocess.Popen[bytes]] = []
-        self.daq = self._spawn(
-            ["sim", "daq", "--config", str(self.config), "--listen", self.daq_endpoint],
-            self._files[0],
-        )
-        wait_for(lambda: b'"started"' in self.daq_log.read_bytes(), 60.0, "the simulated DAQ")
+        self.daq_starts = 0
+        self.start_daq()
         self.starts = 0
         self.start_daemon()
         self._fault_session = zenoh.open(
             zenoh.Config.from_json5(json.dumps(client_config(self.daq_endpoint)))
         )
+
+    def start_daq(self) -> None:
+        """Start a simulated DAQ (a new log file after the first: :attr:`daq_log`) and wait
+        until it has started."""
+        self.daq_starts += 1
+        if self.daq_starts > 1:
+            self.daq_log = self._tmp / f"daq{self.daq_starts}.log"
+            self._files.append(self.daq_log.open("wb"))
+        self.daq = self._spawn(
+            ["sim", "daq", "--config", str(self.config), "--listen", self.daq_endpoint],
+            self._files[-1] if self.daq_starts > 1 else self._files[0],
+        )
+        log = self.daq_log
+        wait_for(lambda: b'"started"' in log.read_bytes(), 60.0, "the simulated DAQ")
 
     def start_daemon(self) -> None:
         """Start a daemon (a new log file each time: :attr:`log`) and wait until it answers."""

@@ -186,7 +186,9 @@ def test_sigterm_parks_then_exits_zero(tmp_path: Path) -> None:
 def test_sigkill_of_the_daq_trips_within_three_missed_frames(tmp_path: Path) -> None:
     """With the strict 3-sample frame timeout and staleness, SIGKILL of the DAQ process trips
     the daemon on the third missed sample (the rules' own count), isolation off. A trip from a
-    VM stall before the kill is reset and the kill taken again on a fresh DAQ (at most 3)."""
+    VM stall before the kill, or a first trip after it that is not the missing frames (a late
+    or lost frame as the DAQ died), is reset and the kill taken again on a fresh DAQ (at most
+    3 kills)."""
     b = Bench(
         tmp_path,
         {"limits": {"transducer_stale_cycles": 3}, "driver_options": {"missed_frames": 3}},
@@ -195,7 +197,17 @@ def test_sigkill_of_the_daq_trips_within_three_missed_frames(tmp_path: Path) -> 
         with Client(b.endpoint) as c:
             events: list[dict[str, Any]] = []
             c.subscribe_events(events.append)
+            def from_the_kill(trip: dict[str, Any]) -> bool:
+                if trip["name"] == "transducer_stale":
+                    return True
+                return trip["name"] == "bad_frame" and any(
+                    "no good frame" in f for f in trip["faults"]
+                )
+
+            trips: list[dict[str, Any]] = []
             for _attempt in range(3):
+                if b.daq.poll() is not None:
+                    b.start_daq()
                 if mode_of(c) == "fault":
                     reset_until_ok(c, 10.0)
                 events.clear()
@@ -205,15 +217,16 @@ def test_sigkill_of_the_daq_trips_within_three_missed_frames(tmp_path: Path) -> 
                 os.kill(b.daq.pid, signal.SIGKILL)
                 b.daq.wait(timeout=10)
                 wait_for(lambda: any(e.get("kind") == "trip" for e in events), 5.0, "a trip")
-                break
-            trips = [e for e in events if e.get("kind") == "trip"]
+                trips = [e for e in events if e.get("kind") == "trip"]
+                if from_the_kill(trips[0]):
+                    break
             assert trips, "the daemon never stayed healthy long enough to kill the DAQ"
             first = trips[0]
-            assert first["name"] in ("transducer_stale", "bad_frame")
+            assert first["name"] in ("transducer_stale", "bad_frame"), first
             if first["name"] == "transducer_stale":
                 assert max(first["cycles"]) == 3
             else:
-                assert any("no good frame" in f for f in first["faults"])
+                assert any("no good frame" in f for f in first["faults"]), first
             wait_for(lambda: mode_of(c) == "fault", 2.0, "fault in the state (100 Hz)")
             assert c.status()["isolation"] is False
     finally:
