@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import pytest
 import zenoh
+from test_protocol import STATE_FIELDS
 
 import motiond.cli as cli
 from motiond.config import load_config
@@ -43,12 +44,6 @@ from motiond.edge.protocol import Event, StateSnapshot
 pytestmark = pytest.mark.timeout(30)
 
 CONFIG = load_config(None)
-SPEC_STATE_FIELDS = {
-    "t", "stamp", "seq", "mode", "pose", "setpoint", "twist", "lengths", "length_setpoints",
-    "pressure_diff", "spool_command", "spool_feedback", "supply_pressure",
-    "fluid_temperature_c", "isolation", "trips", "fk_iterations", "fk_residual", "condition",
-    "loop", "identification",
-}  # fmt: skip
 
 
 def free_endpoint() -> str:
@@ -442,7 +437,7 @@ def test_status_and_config_are_answered_without_the_loop(bridge: Bridge, client:
     state = snapshot(seq=7, mode="engaged")
     bridge.offer_state(state)
     status = client.status()
-    assert status["ok"] is True and set(status) >= SPEC_STATE_FIELDS
+    assert status["ok"] is True and set(status) >= STATE_FIELDS
     assert (status["seq"], status["mode"], status["isolation"]) == (7, "engaged", True)
     assert status["pose"] == state.pose.tolist()
     assert status["bridge"]["clients"] == []
@@ -527,7 +522,7 @@ def test_state_is_published_at_the_configured_rate(endpoint: str) -> None:
     seqs = [s["seq"] for _, s in received]
     assert all(b > a for a, b in itertools.pairwise(seqs))  # only new states
     for _, state in received:
-        assert set(state) == SPEC_STATE_FIELDS
+        assert set(state) == STATE_FIELDS
         assert len(state["pose"]) == 6 and isinstance(state["isolation"], bool)
         assert abs(state["stamp"] - time.time()) < 5.0
 

@@ -33,13 +33,13 @@ ENVELOPE = load_config(None).envelope
 TRANSLATION, ROTATION = 1.0, math.radians(45.0)
 VELOCITY, ANGULAR_VELOCITY = 1.0, math.radians(30.0)
 # docs/zenoh.md, the state object's fields
-SPEC_STATE_FIELDS = {
+STATE_FIELDS = {
     "t", "stamp", "seq", "mode", "pose", "setpoint", "twist", "lengths", "length_setpoints",
     "pressure_diff", "spool_command", "spool_feedback", "supply_pressure",
     "fluid_temperature_c", "isolation", "trips", "fk_iterations", "fk_residual", "condition",
     "loop", "identification",
 }  # fmt: skip
-SPEC_LOOP_FIELDS = {"rate_hz", "period_error_p99_s", "compute_p50_s", "overruns"}
+LOOP_FIELDS = {"rate_hz", "period_error_p99_s", "compute_p50_s", "overruns"}
 IDENTIFICATION_FIELDS = {
     "status", "mass", "mass_std", "com", "com_std", "inertia", "inertia_std", "friction",
     "friction_std", "residual", "applied_mass", "applied_com", "applied_inertia", "maneuver",
@@ -394,8 +394,8 @@ def strict_loads(payload: bytes) -> Any:
 def test_state_json_has_exactly_the_spec_fields() -> None:
     state = snapshot()
     data = strict_loads(state_to_json(state))
-    assert set(data) == SPEC_STATE_FIELDS
-    assert set(data["loop"]) == SPEC_LOOP_FIELDS
+    assert set(data) == STATE_FIELDS
+    assert set(data["loop"]) == LOOP_FIELDS
     for name in ("pose", "setpoint", "twist", "lengths", "length_setpoints", "pressure_diff",
                  "spool_command", "spool_feedback"):  # fmt: skip
         assert data[name] == getattr(state, name).tolist()
