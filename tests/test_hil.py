@@ -197,6 +197,7 @@ def test_sigkill_of_the_daq_trips_within_three_missed_frames(tmp_path: Path) -> 
         with Client(b.endpoint) as c:
             events: list[dict[str, Any]] = []
             c.subscribe_events(events.append)
+
             def from_the_kill(trip: dict[str, Any]) -> bool:
                 if trip["name"] == "transducer_stale":
                     return True

@@ -122,7 +122,7 @@ def _solve6(A: Array, b: Array, out: Array) -> bool:
             if abs(A[r, col]) > best:
                 best = abs(A[r, col])
                 piv = r
-        if best < 1e-300:
+        if not (best > 1e-300):  # NaN reads singular
             return False
         if piv != col:
             for k in range(n):
