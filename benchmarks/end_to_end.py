@@ -22,7 +22,7 @@ network, no generator): what the actuator loops themselves do at that amplitude.
 
     python benchmarks/end_to_end.py [--axes x,yaw] [--freqs 0.1,0.5,1,2,3,5]
         [--levels 50,100] [--rates 100] [--velocity both|with|without] [--periods 4]
-        [--settle 1] [--config FILE]
+        [--settle 1] [--config FILE] [--lockstep [--delay S] [--jitter S] [--drop F]]
 
 A full table (6 axes x 6 frequencies x 2 levels x 2 rates x 2) streams for well over an hour:
 run subsets. Not for CI. A daemon that stops answering is reported and the run goes on.
@@ -136,6 +136,7 @@ class Point:
     level: float
     amplitude: float
     bound: str
+    box: float = math.inf  # the envelope box on this axis (m or rad)
     gain_db: float = math.nan
     lag_deg: float = math.nan
     setpoint_gain_db: float = math.nan
@@ -212,11 +213,12 @@ def lockstep_point(
     settle: float,
     delay: float,
     jitter: float,
+    drop: float = 0.0,
 ) -> None:
     """The same sine through the daemon's controller and simulated plant in lockstep (plant
     time, no network, no machine stalls): the client's samples sent every 1/rate s, each
     arriving ``delay`` plus up to ``jitter`` s later (Zenoh's one-way figures on this host),
-    the state's pose against the send times, like the Zenoh run."""
+    a fraction ``drop`` never arriving; the state's pose against the send times, like the Zenoh run."""
     from motiond.lockstep import Lockstep
 
     rng = np.random.default_rng(p.axis * 1000 + int(p.frequency * 100))
@@ -240,14 +242,15 @@ def lockstep_point(
             pose, vel = np.zeros(6), np.zeros(6)
             pose[p.axis] = p.amplitude * math.sin(w * t)
             vel[p.axis] = p.amplitude * w * math.cos(w * t)
-            pending.append(
-                (
-                    next_send + delay + jitter * rng.random(),
-                    next_send,
-                    pose,
-                    vel if with_velocity else None,
+            if drop <= 0.0 or rng.random() >= drop:
+                pending.append(
+                    (
+                        next_send + delay + jitter * rng.random(),
+                        next_send,
+                        pose,
+                        vel if with_velocity else None,
+                    )
                 )
-            )
             next_send += 1.0 / rate
         pending.sort(key=lambda x: x[0])
         while pending and pending[0][0] <= now + 1e-12:
@@ -328,14 +331,14 @@ def row(
     return (
         f"| {AXES[p.axis]} | {p.frequency:g} | {p.level:g} % | {p.amplitude * k:.3g} {UNIT[p.axis]} ({p.bound}) | "
         f"{rate:g} | {'yes' if with_velocity else 'no'} | {p.gain_db:+.2f} | {p.lag_deg:.1f} | "
-        f"{p.setpoint_gain_db:+.2f} / {p.setpoint_lag_deg:.1f} | {p.peak * k:.3g} | {base_text} | {verdict} |"
+        f"{p.setpoint_gain_db:+.2f} / {p.setpoint_lag_deg:.1f} | {p.peak * k:.3g} ({p.peak / p.amplitude:.3f}) | {base_text} | {verdict} |"
     )
 
 
 def judge(p: Point, with_velocity: bool) -> str:
     """PASS / FAIL against the targets of the module docstring."""
-    if p.level > 100:
-        ok = p.peak <= p.amplitude * 1.001 and (p.frequency != 1.0 or p.lag_deg <= 45.0)
+    if p.level > 100:  # inside the box, never past the command, <= 45 deg at 1 Hz
+        ok = p.peak <= min(p.amplitude * 1.001, p.box) and (p.frequency != 1.0 or p.lag_deg <= 45.0)
         return "PASS" if ok else "FAIL"
     if with_velocity:
         ok = abs(p.gain_db) <= 0.5 and p.lag_deg <= 10.0
@@ -357,6 +360,9 @@ def main() -> int:
     parser.add_argument("--config", type=Path, default=None, help="default: the embedded one")
     parser.add_argument("--no-raw", action="store_true", help="skip the raw-setpoint baseline")
     parser.add_argument(
+        "--raw-levels", default=None, help="levels of the raw baseline (default: --levels)"
+    )
+    parser.add_argument(
         "--lockstep",
         action="store_true",
         help="instead of Zenoh: the controller and plant in lockstep with a simulated "
@@ -364,11 +370,15 @@ def main() -> int:
     )
     parser.add_argument("--delay", type=float, default=0.0003, help="lockstep transport, s")
     parser.add_argument("--jitter", type=float, default=0.001, help="lockstep jitter, s")
+    parser.add_argument(
+        "--drop", type=float, default=0.0, help="lockstep: fraction of samples dropped"
+    )
     args = parser.parse_args()
     config = load_config(args.config)
     axes = [AXES.index(a.strip()) for a in args.axes.split(",")]
     freqs = [float(f) for f in args.freqs.split(",")]
     levels = [float(x) for x in args.levels.split(",")]
+    raw_levels = [float(x) for x in (args.raw_levels or args.levels).split(",")]
     rates = [float(r) for r in args.rates.split(",")]
     velocity_modes = {"both": [True, False], "with": [True], "without": [False]}[args.velocity]
     print(
@@ -389,13 +399,13 @@ def main() -> int:
     if not args.no_raw:
         for a in axes:
             for f in freqs:
-                for level in levels:
+                for level in raw_levels:
                     amp = limits[a].amplitude(f)[0] * level / 100.0
                     _, gain, phase = sweep_point(("full", a, amp, f))
                     raw[(a, f, level)] = (gain, -phase)
     header = (
         "| axis | Hz | level | amplitude | stream Hz | velocity | gain dB | lag deg | setpoint "
-        "dB / lag deg | peak | raw setpoints: gain dB | lag deg | verdict |"
+        "dB / lag deg | peak (of the command) | raw setpoints: gain dB | lag deg | verdict |"
     )
     results: list[tuple[Point, float, bool]] = []
     with tempfile.TemporaryDirectory() as tmpdir:
@@ -404,7 +414,12 @@ def main() -> int:
             for with_velocity in velocity_modes:
                 points = [
                     Point(
-                        a, f, lv, limits[a].amplitude(f)[0] * lv / 100.0, limits[a].amplitude(f)[1]
+                        a,
+                        f,
+                        lv,
+                        limits[a].amplitude(f)[0] * lv / 100.0,
+                        limits[a].amplitude(f)[1],
+                        config.envelope.translation if a < 3 else config.envelope.rotation,
                     )
                     for a in axes
                     for f in freqs
@@ -413,7 +428,7 @@ def main() -> int:
                 name = f"r{rate:g}{'v' if with_velocity else 'p'}"
                 if args.lockstep:
                     print(
-                        f"\nlockstep, stream {rate:g} Hz, velocity {'given' if with_velocity else 'not given'}, transport {args.delay * 1e3:g} ms + up to {args.jitter * 1e3:g} ms:",
+                        f"\nlockstep, stream {rate:g} Hz, velocity {'given' if with_velocity else 'not given'}, transport {args.delay * 1e3:g} ms + up to {args.jitter * 1e3:g} ms, {args.drop:.0%} dropped:",
                         flush=True,
                     )
                     for p in points:
@@ -426,6 +441,7 @@ def main() -> int:
                             args.settle,
                             args.delay,
                             args.jitter,
+                            args.drop,
                         )
                         print(f"  {row(p, rate, with_velocity, raw)}", flush=True)
                     results += [(p, rate, with_velocity) for p in points]

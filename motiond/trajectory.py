@@ -793,8 +793,8 @@ class StreamShaper:
     without overshoot. A gap longer than ``pause`` (s) or a time going backwards restarts too.
     """
 
-    #: demand above this fraction of a limit is scaled down to it
-    FEASIBLE = 0.95
+    #: demand above a limit is scaled down to this fraction of it
+    FEASIBLE = 0.98
     #: a jump beyond this many times the speed limit over the interval is a step
     STEP_FACTOR = 2.0
 
@@ -870,6 +870,45 @@ class StreamShaper:
             self._velocities[2] = velocity
         self._count = min(self._count + 1, 3)
 
+    def _stream_demand(self, velocity: Array | None, s: StreamSample) -> None:
+        """Per axis, the largest of ``|pose| / box``, ``|velocity| / V``, ``|acceleration| / A``
+        into ``_demand``: what the stream asks of the envelope, judged on the samples
+        themselves, not on the hold's extrapolated derivatives (whose error, up to ~(w T)^2 / 3
+        at the newest sample, would scale a sine exactly at a limit).
+
+        With three samples the velocity and acceleration are the central differences at the
+        middle one, ``(p2 - p0) / (t2 - t0)`` (or the given velocity) and ``(v2 - v0) / (t2 -
+        t0)`` (or the poses' curvature): for a sine they read low by (w T)^2 / 6 (at most
+        1.6 % at 5 Hz streamed at 100 Hz), so a stream exactly at a limit is never scaled and
+        one beyond it is scaled to just under it; the tracker tolerates the small remainder.
+        """
+        demand, work = self._demand, self._work
+        np.divide(np.abs(self._poses[2]), self._box, out=demand)
+        if self._count < 3:  # too few samples for central differences: the hold's estimates
+            np.divide(np.abs(s.velocity), self._speed, out=work)
+            np.maximum(demand, work, out=demand)
+            np.divide(np.abs(s.acceleration), self._acceleration, out=work)
+            np.maximum(demand, work, out=demand)
+            return
+        t0, _, t2 = self._times
+        span = t2 - t0
+        if velocity is None:
+            np.subtract(self._poses[2], self._poses[0], out=work)
+            work /= span
+        else:
+            work[:] = velocity
+        np.abs(work, out=work)
+        work /= self._speed
+        np.maximum(demand, work, out=demand)
+        if velocity is None:
+            np.abs(self._curvature, out=work)  # the quadratic's curvature, at t1
+        else:
+            np.subtract(self._velocities[2], self._velocities[0], out=work)
+            work /= span
+            np.abs(work, out=work)
+        work /= self._acceleration
+        np.maximum(demand, work, out=demand)
+
     def update(self, pose: Array, velocity: Array | None, sent: float) -> StreamSample:
         """Add a sample (finite 6-vectors, already accepted; ``sent`` in s) and return the state
         to aim at. Never raises on finite input."""
@@ -939,7 +978,6 @@ class StreamShaper:
             s.acceleration[:] = 0.0
             if velocity is not None and not s.step:
                 self._velocities[2] = velocity
-        # adaptive scaling: attack at once, release with the time constant
         # the jerk: the slope of the last two accelerations (zero until there are two)
         if n >= 2 and self._have_acceleration:
             np.subtract(s.acceleration, self._last_acceleration, out=s.jerk)
@@ -949,15 +987,13 @@ class StreamShaper:
         self._last_acceleration[:] = s.acceleration
         self._have_acceleration = n >= 2
         s.time = sent
+        # adaptive scaling: attack at once, release with the time constant
         demand, work = self._demand, self._work
-        np.divide(np.abs(pose), self._box, out=demand)
-        np.divide(np.abs(s.velocity), self._speed, out=work)
-        np.maximum(demand, work, out=demand)
-        np.divide(np.abs(s.acceleration), self._acceleration, out=work)
-        np.maximum(demand, work, out=demand)
-        demand /= self.FEASIBLE
-        np.maximum(demand, 1.0, out=demand)
-        np.divide(1.0, demand, out=work)  # the factor this sample needs
+        self._stream_demand(velocity, s)
+        # above the limit (with no tolerance), the factor that brings it to FEASIBLE of it
+        np.maximum(demand, 1.0, out=work)
+        np.divide(self.FEASIBLE, work, out=work)
+        work[demand <= 1.0] = 1.0  # the factor this sample needs
         scale = s.scale
         if n >= 2:  # down with the attack time constant, up with the release one
             interval = t2 - t1
@@ -983,14 +1019,20 @@ class StreamTracker:
     is compensated); the acceleration and jerk terms stop growing after ``hold`` s (a stream
     that stops goes on along a straight line until the controller's staleness timeout).
 
-    Three regimes, chosen every cycle:
+    Four regimes, chosen every cycle:
 
     * *tracking* (the normal case): the setpoint follows the reference with the jerk
       ``u = j_r + λ³ e_p + 3 λ² e_v + 3 λ e_a`` (``e`` = reference - setpoint: a triple pole
       at ``-λ``, so the small jumps of the hold at each new sample are smoothed over a few ms
       and a stream on a smooth curve is reproduced without lag), while ``|u|`` stays within
-      the jerk limit and the next state within the speed, acceleration and braking limits;
-    * *shaping* (a step, a spike, a jump of the scale, the start of a stream): ruckig, every
+      the jerk limit and the next state within the speed, acceleration and braking limits
+      (a next acceleration a little beyond its limit, the hold's error at a peak, is held at
+      the limit, and what that leaves is corrected at a lower bandwidth, ``SLOWER``);
+    * *fade-in* (a stream the law cannot take up at once: its start off the setpoint's
+      state): the reference is ``q + c (r - q)``, ``q`` the setpoint's pose when the fade
+      began, ``r`` the hold, ``c`` a quintic smoothstep from 0 to 1 over ``fade`` s or
+      longer; a convex combination, so nothing overshoots while the stream is caught;
+    * *shaping* (a step, a spike, a jump of the scale, what the fade cannot reach): ruckig, every
       cycle, plans from the setpoint to the reference's state ``horizon`` s ahead (position,
       velocity, acceleration) in at least that time, all axes together: a receding horizon
       that converges onto a moving, curving reference without looping around it, and that
@@ -1006,6 +1048,12 @@ class StreamTracker:
     #: the limit) before the plan takes over: the hold's jumps at each sample saturate it
     #: briefly near the envelope's limits
     SATURATION = 2.0
+    #: a next acceleration beyond the limit by up to this fraction of it is clamped to the
+    #: limit and the law goes on: the hold of a stream exactly at the limit overshoots it by a
+    #: few per cent near the peaks (its derivative estimates), which is not a reason to shape
+    ACCELERATION_TOLERANCE = 0.1
+    #: the tracking law's bandwidth is tried divided by these in turn before the plan
+    SLOWER = (1.0, 1.5, 2.25, 3.375)
     #: the shaping plan's attempts (see :meth:`_shape`): horizon in multiples of ``horizon``,
     #: and whether the target carries the reference's acceleration
     ATTEMPTS = ((1.0, True), (2.5, True))
@@ -1015,6 +1063,10 @@ class StreamTracker:
         "_alim",
         "_boxed",
         "_e",
+        "_fade_from",
+        "_fade_pending",
+        "_fade_start",
+        "_fade_time",
         "_feedback",
         "_gen",
         "_have",
@@ -1030,11 +1082,13 @@ class StreamTracker:
         "_ref_p",
         "_ref_v",
         "_sample",
+        "_samples",
         "_stream",
         "_tracking",
         "_u",
         "_work",
         "boxed_cycles",
+        "fade",
         "hold",
         "horizon",
         "shaped_cycles",
@@ -1048,9 +1102,11 @@ class StreamTracker:
         bandwidth: float = 150.0,
         hold: float = 0.06,
         horizon: float = 0.02,
+        fade: float = 1.0,
     ) -> None:
-        if not (bandwidth > 0.0 and hold >= 0.0 and horizon > 0.0):
-            raise ValueError("need bandwidth > 0 (1/s), hold >= 0 and horizon > 0 (s)")
+        if not (bandwidth > 0.0 and hold >= 0.0 and horizon > 0.0 and fade > 0.0):
+            raise ValueError("need bandwidth > 0 (1/s), hold >= 0, horizon > 0 and fade > 0 (s)")
+        self.fade = fade
         self._gen = generator
         lam = bandwidth
         self._k1, self._k2, self._k3 = lam**3, 3.0 * lam**2, 3.0 * lam
@@ -1072,6 +1128,11 @@ class StreamTracker:
         self._alim = np.array(generator._acceleration_limit)
         self._feedback = np.zeros(AXES)
         self._work = np.zeros(AXES)
+        self._fade_from = np.zeros(AXES)
+        self._fade_start = math.nan  # no fade in progress
+        self._fade_time = 0.0
+        self._fade_pending = False
+        self._samples = 0  # of the stream being followed
         self._otg = ruckig.Ruckig(AXES, generator.period)
         self._inp = ruckig.InputParameter(AXES)
         self._inp.max_jerk = list(generator._jerk)
@@ -1095,6 +1156,8 @@ class StreamTracker:
         self._have = False
         self._tracking = False
         self._boxed = False
+        self._fade_start = math.nan
+        self._fade_pending = False
 
     def follow(self, sample: StreamSample) -> None:
         """A new sample of the stream (from :class:`StreamShaper`; copied)."""
@@ -1108,7 +1171,62 @@ class StreamTracker:
         if not self._have:
             self._tracking = False
             self._boxed = False
+            self._fade_pending = True
+            self._samples = 0
+        self._samples += 1
+        if sample.step:  # a step is shaped to rest (no fade)
+            self._fade_start = math.nan
+            self._fade_pending = False
         self._have = True
+
+    def _start_fade(self, at: float) -> None:
+        """Fade into the stream from the setpoint's pose, from ``at`` (class docstring, *fade-in*).
+
+        The fade lasts ``fade`` s, longer when the distance ``d`` to the stream needs it: its
+        velocity term ``c1 d`` peaks at ``1.875 d / T`` and its acceleration ``c2 d`` at
+        ``5.77 d / T^2``; both are kept under half the speed and acceleration limits.
+        """
+        gen = self._gen
+        self._fade_from[:] = self._sample.pose
+        d = np.abs(self._ref_p - self._fade_from)
+        vlim = np.asarray(gen._velocity_limit)
+        alim = np.asarray(gen._acceleration_limit)
+        self._fade_time = max(
+            self.fade,
+            float(np.max(1.875 * d / (0.5 * vlim))),
+            float(np.max(np.sqrt(5.78 * d / (0.5 * alim)))),
+        )
+        self._fade_start = at
+        self._fade_pending = False
+
+    def _fade(self, at: float) -> None:
+        """The reference faded in: ``q + c (r - q)``, ``q`` the pose the fade started from,
+        ``c`` the quintic smoothstep ``10 s^3 - 15 s^4 + 6 s^5`` of ``s = (at - start) / T``
+        (c1, c2, c3 its derivatives in time); the derivatives of the product by the product
+        rule, so the reference stays C^2 with a continuous jerk."""
+        x = (at - self._fade_start) / self._fade_time
+        if x >= 1.0:
+            self._fade_start = math.nan  # done: the stream itself from here
+            return
+        x = max(x, 0.0)
+        t = self._fade_time
+        c = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+        c1 = 30.0 * x * x * (1.0 - x) ** 2 / t
+        c2 = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / (t * t)
+        c3 = 60.0 * (1.0 - 6.0 * x + 6.0 * x * x) / (t * t * t)
+        p, v, a, j, d = self._ref_p, self._ref_v, self._ref_a, self._ref_j, self._work
+        np.subtract(p, self._fade_from, out=d)  # r - q
+        j *= c  # j = c j_r + 3 c1 a_r + 3 c2 v_r + c3 d
+        j += (3.0 * c1) * a
+        j += (3.0 * c2) * v
+        j += c3 * d
+        a *= c  # a = c a_r + 2 c1 v_r + c2 d
+        a += (2.0 * c1) * v
+        a += c2 * d
+        v *= c  # v = c v_r + c1 d
+        v += c1 * d
+        p[:] = self._fade_from  # p = q + c d
+        p += c * d
 
     def _reference(self, at: float) -> None:
         """The hold at time ``at``: reference pose, velocity, acceleration, jerk."""
@@ -1142,23 +1260,42 @@ class StreamTracker:
             np.multiply(st.jerk, h, out=a)
             a += st.acceleration
             j[:] = st.jerk
+        if self._fade_start == self._fade_start:  # a fade in progress (not NaN)
+            self._fade(at)
 
-    def _law(self) -> float:
-        """The tracking law's jerk into ``_u`` (unclamped); returns max |u| / jerk limit."""
+    def _law(self, slower: float = 1.0) -> float:
+        """The tracking law's jerk into ``_u`` (unclamped), with the bandwidth divided by
+        ``slower``; returns max |u| / jerk limit."""
         s = self._sample
         e, u, fb = self._e, self._u, self._feedback
         np.subtract(self._ref_p, s.pose, out=e)
-        np.multiply(e, self._k1, out=fb)
+        np.multiply(e, self._k1 / slower**3, out=fb)
         np.subtract(self._ref_v, s.velocity, out=e)
-        e *= self._k2
+        e *= self._k2 / slower**2
         fb += e
         np.subtract(self._ref_a, s.acceleration, out=e)
-        e *= self._k3
+        e *= self._k3 / slower
         fb += e
         np.add(fb, self._ref_j, out=u)
         np.abs(u, out=e)
         e /= self._jerk
         return float(e.max())
+
+    def _track(self) -> bool:
+        """One period of the tracking law, at its bandwidth or, where that would ask more
+        than the limits allow (after a clamped stretch near a limit), at a lower one
+        (``SLOWER``, only while it was tracking a moving reference it had taken up: a gentler
+        correction of what a clamp left, instead of a plan). True if the sample advanced."""
+        # a resting reference is reached by the plan (time-optimal, no overshoot) instead
+        tracking = (
+            self._tracking and not self._fade_pending and float(np.abs(self._ref_v).max()) > 1e-6
+        )
+        for slower in self.SLOWER if tracking else self.SLOWER[:1]:
+            if self._law(slower) <= self.SATURATION and self._advance_within_limits(tracking):
+                self._tracking = True
+                self.tracked_cycles += 1
+                return True
+        return False
 
     def step(self, now: float) -> TrajectorySample:
         """The setpoint for the cycle at ``now`` (s, the clock of the samples' times)."""
@@ -1175,10 +1312,17 @@ class StreamTracker:
         # there and end at now (plus the generator's lead, if any)
         at = now - gen.period + gen.lead
         self._reference(at)
-        if self._law() <= self.SATURATION and self._advance_within_limits():
-            self._tracking = True
-            self.tracked_cycles += 1
+        if self._track():
+            if self._samples >= 3:  # the hold has all its derivatives: the stream is taken up
+                self._fade_pending = False
             return s
+        if (
+            self._fade_pending and not self._stream.step and float(np.abs(self._ref_v).max()) > 1e-6
+        ):  # a moving stream the law cannot take up (a resting one far off is a step: planned)
+            self._start_fade(at)
+            self._reference(at)
+            if self._track():
+                return s
         self._tracking = False
         self.shaped_cycles += 1
         if self._shape(at):
@@ -1271,9 +1415,11 @@ class StreamTracker:
             cached[:] = alim
         return cached
 
-    def _advance_within_limits(self) -> bool:
+    def _advance_within_limits(self, clamp: bool = False) -> bool:
         """One period with the law's jerk from the current sample, if the result keeps the
-        speed, acceleration and box limits in force; True (and the sample advanced) if so."""
+        speed, acceleration and box limits in force; True (and the sample advanced) if so.
+        ``clamp``: an acceleration beyond its limit by at most ``ACCELERATION_TOLERANCE`` is
+        held at the limit instead (while tracking, not while converging)."""
         gen, s, u = self._gen, self._sample, self._u
         dt = gen.period
         a = self._a
@@ -1282,9 +1428,18 @@ class StreamTracker:
         np.multiply(u, dt, out=a)
         a += s.acceleration  # next acceleration
         alist = a.tolist()
-        for i in range(AXES):  # the law never saturates the acceleration: the plan does that
-            if abs(alist[i]) > alim[i]:
-                return False
+        clamped = False
+        for i in range(AXES):  # a small excess (the hold's error at a limit) is clamped
+            excess = abs(alist[i]) - alim[i]
+            if excess > 0.0:
+                if not clamp or excess > self.ACCELERATION_TOLERANCE * alim[i]:
+                    return False  # the plan takes that
+                alist[i] = math.copysign(alim[i], alist[i])
+                clamped = True
+        if clamped:  # the jerk that reaches the clamped acceleration (within the jerk limit)
+            a[:] = alist
+            np.subtract(a, s.acceleration, out=u)
+            u /= dt
         w = self._work
         np.add(s.acceleration, a, out=w)
         w *= 0.5 * dt
