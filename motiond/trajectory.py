@@ -1179,6 +1179,28 @@ class StreamTracker:
             self._fade_pending = False
         self._have = True
 
+    def _stops_short(self) -> bool:
+        """True if, on every axis, the setpoint can come to rest (its acceleration ramped to
+        zero at the jerk limit first, then braked) without passing the reference's pose, and
+        moves toward it (or by less than a micrometre away): a fade that starts at rest at its
+        pose then lies between it and the stream. A setpoint faster than that (a stream
+        resumed, or started on a moving setpoint) is left to the plan."""
+        gen, s = self._gen, self._sample
+        alim, jerk = gen._acceleration_limit, gen._jerk
+        pose, ref = s.pose.tolist(), self._ref_p.tolist()
+        velocity, acceleration = s.velocity.tolist(), s.acceleration.tolist()
+        for i in range(AXES):
+            v, acc, d = velocity[i], acceleration[i], ref[i] - pose[i]
+            speed, extra = abs(v), 0.0
+            if acc * v > 0.0:  # still accelerating: the ramp of the acceleration to 0 first
+                ramp = abs(acc) / jerk[i]
+                speed += 0.5 * acc * acc / jerk[i]
+                extra = (abs(v) + acc * acc / (3.0 * jerk[i])) * ramp
+            room = abs(d) if v * d >= 0.0 else 0.0
+            if braking_distance(speed, alim[i], jerk[i]) + extra > room + 1e-6:
+                return False
+        return True
+
     def _start_fade(self, at: float) -> None:
         """Fade into the stream from the setpoint's pose, from ``at`` (class docstring, *fade-in*).
 
@@ -1319,10 +1341,17 @@ class StreamTracker:
         if (
             self._fade_pending and not self._stream.step and float(np.abs(self._ref_v).max()) > 1e-6
         ):  # a moving stream the law cannot take up (a resting one far off is a step: planned)
-            self._start_fade(at)
-            self._reference(at)
-            if self._track():
+            self._tracking = False
+            if self._shape(at, near=True):  # the plan reaches it within its horizon: no fade
+                self.shaped_cycles += 1
                 return s
+            self._reference(at)
+            if self._stops_short():  # far, and a fade from the setpoint's pose is in between
+                self._start_fade(at)
+                self._reference(at)
+                if self._track():
+                    return s
+            # else the plan takes the stream itself (a fade would stop and turn it back)
         self._tracking = False
         self.shaped_cycles += 1
         if self._shape(at):
@@ -1333,9 +1362,11 @@ class StreamTracker:
         gen.set_target(self._ref_p.copy())
         return gen.step()
 
-    def _shape(self, at: float) -> bool:
+    def _shape(self, at: float, near: bool = False) -> bool:
         """One cycle of the receding-horizon plan toward the reference ``horizon`` s after
         ``at``; False when the plan leaves the box or ruckig fails (nothing changed then).
+        ``near``: only the first attempt, and False (nothing changed) unless it arrives within
+        ``1.5 horizon``: the test of a stream the plan takes up at once (no fade).
 
         From some states no jerk-limited profile reaches the reference's state (moving and
         accelerating) within the horizon, and ruckig's time-optimal answer is then a long
@@ -1373,6 +1404,8 @@ class StreamTracker:
                 return False
             if out.trajectory.duration <= 1.5 * horizon:
                 break
+            if near:
+                return False
         for i, bound in enumerate(out.trajectory.position_extrema):
             if (
                 bound.min < -high[i] - ENVELOPE_TOLERANCE

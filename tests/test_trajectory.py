@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 import ruckig
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
@@ -386,6 +386,39 @@ def test_streamed_sine_from_rest_settles() -> None:
     assert_within_limits(at_rest_before(np.zeros(6), poses), DT)
 
 
+@pytest.mark.parametrize("with_velocity", [True, False])
+def test_a_stream_from_rest_with_an_acceleration_step_is_taken_up_at_once(
+    with_velocity: bool,
+) -> None:
+    """``A (1 - cos w t)`` from rest at the resting setpoint (0.1 m, 0.8 Hz: 0.5 m/s at a
+    quarter period, an acceleration step of 2.5 m/s^2 at the start), 100 Hz: from 50 ms on
+    the setpoint is within 1 mm of the command and at a quarter period within 1 % of its
+    speed; never past the command's range, within the limits."""
+    amplitude, frequency = 0.1, 0.8
+    w = 2 * math.pi * frequency
+    gen = TrajectoryGenerator(ENV, DT)
+    shaper, tracker = StreamShaper(ENV), StreamTracker(gen)
+    quarter = round(0.25 / frequency / DT)
+    poses, command, speed = [], [], 0.0
+    for k in range(2 * quarter):
+        now = k * DT
+        if k % 10 == 0:
+            p, v = np.zeros(6), np.zeros(6)
+            p[2] = amplitude * (1.0 - math.cos(w * now))
+            v[2] = amplitude * w * math.sin(w * now)
+            tracker.follow(shaper.update(p, v if with_velocity else None, now))
+        sample = tracker.step(now)
+        poses.append(sample.pose.copy())
+        command.append(amplitude * (1.0 - math.cos(w * now)))
+        if k == quarter:
+            speed = float(sample.velocity[2])
+    x, c = np.array(poses)[:, 2], np.array(command)
+    assert np.abs(x[50:] - c[50:]).max() < 1e-3, np.abs(x[50:] - c[50:]).max()
+    assert abs(speed - amplitude * w) < 0.01 * amplitude * w, speed
+    assert x.min() >= -1e-6 and x.max() <= c.max() + 1e-6
+    assert_within_limits(at_rest_before(np.zeros(6), np.array(poses)), DT)
+
+
 def test_beyond_the_envelope_a_sine_is_scaled_in_phase() -> None:
     """Twice the amplitude the acceleration limit allows at 3 Hz: a smaller sine in phase,
     inside the box, never beyond the commanded excursion, within the limits."""
@@ -435,6 +468,9 @@ def test_a_step_in_the_stream_is_shaped_without_overshoot(height: float) -> None
     fraction=st.floats(0.1, 0.9),
     with_velocity=st.booleans(),
 )
+# a slow sine started on the moving setpoint, poses alone at 50 Hz: the first sample reads
+# at rest, the plan brakes, and a fade from that moving setpoint reversed it, then overspeeded
+@example(rate=50.0, jitter_fraction=0.0, frequency=0.21875, fraction=0.75, with_velocity=False)
 def test_streams_at_any_rate_and_jitter_are_followed(
     rate: float, jitter_fraction: float, frequency: float, fraction: float, with_velocity: bool
 ) -> None:
