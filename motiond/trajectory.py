@@ -1031,7 +1031,9 @@ class StreamTracker:
     * *fade-in* (a stream the law cannot take up at once: its start off the setpoint's
       state): the reference is ``q + c (r - q)``, ``q`` the setpoint's pose when the fade
       began, ``r`` the hold, ``c`` a quintic smoothstep from 0 to 1 over ``fade`` s or
-      longer; a convex combination, so nothing overshoots while the stream is caught;
+      longer; a convex combination, so nothing overshoots while the stream is caught. Only
+      for a far stream (the plan does not reach it within one horizon) and a setpoint that
+      can stop short of it (:meth:`_stops_short`); the plan takes the others;
     * *shaping* (a step, a spike, a jump of the scale, what the fade cannot reach): ruckig, every
       cycle, plans from the setpoint to the reference's state ``horizon`` s ahead (position,
       velocity, acceleration) in at least that time, all axes together: a receding horizon
