@@ -1186,7 +1186,7 @@ class StreamTracker:
         zero at the jerk limit first, then braked) without passing the reference's pose, and
         moves toward it (or by less than a micrometre away): a fade that starts at rest at its
         pose then lies between it and the stream. A setpoint faster than that (a stream
-        resumed, or started on a moving setpoint) is left to the plan."""
+        started while it moves) is left to the plan."""
         gen, s = self._gen, self._sample
         alim, jerk = gen._acceleration_limit, gen._jerk
         pose, ref = s.pose.tolist(), self._ref_p.tolist()
