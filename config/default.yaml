@@ -236,3 +236,16 @@ cueing:                           # motion cueing (docs/cueing.md); per-axis arr
   # perceived f, perceived omega, displacement, velocity, rotation angle, acceleration, rate,
   # direct f, direct omega
   optimal_weights: [1.0, 30.0, 2.0, 1.0, 2.0, 0.01, 0.01, 1.0, 0.0]
+hosts:                            # live inputs through the cueing (docs/hosts.md)
+  vehicle_input: true             # accept motiond/cmd/vehicle/<NAME> (cueing in the bridge's process)
+  vehicle_rate_hz: 100.0          # the cmd/vehicle stream's rate: the cueing's sample period
+  moog_enabled: true              # `motiond host moog` may run
+  moog_listen: 127.0.0.1:9991     # ADDR:PORT the Moog-compatible host interface binds
+  moog_allowed_hosts: [127.0.0.1] # packets from any other address are dropped and counted
+  moog_name: moog                 # the client name it engages with
+  moog_rate_hz: 60.0              # the host's packet rate (the MDA mode's cueing period)
+  telemetry_enabled: true         # `motiond host telemetry` may run
+  telemetry_listen: 127.0.0.1:4123
+  telemetry_allowed_hosts: [127.0.0.1]
+  telemetry_name: telemetry
+  telemetry_rate_hz: 100.0        # the sender's rate (the cueing's sample period)

@@ -49,7 +49,7 @@ zenoh:
           messages: [declare_subscriber, declare_liveliness_subscriber]
           flows: [egress]
           permission: allow
-          key_exprs: [motiond/cmd/pose/*, motiond/cmd/pose, motiond/clients/*]
+          key_exprs: [motiond/cmd/pose/*, motiond/cmd/pose, motiond/cmd/vehicle/*, motiond/clients/*]
         - id: stop-and-status
           messages: [query, reply, declare_queryable]
           flows: [ingress, egress]
@@ -64,7 +64,7 @@ zenoh:
           messages: [put]
           flows: [ingress]
           permission: allow
-          key_exprs: [motiond/cmd/pose/alice]
+          key_exprs: [motiond/cmd/pose/alice, motiond/cmd/vehicle/alice]
         - id: alice-token
           messages: [liveliness_token]
           flows: [ingress]
@@ -74,7 +74,7 @@ zenoh:
           messages: [put]
           flows: [ingress]
           permission: allow
-          key_exprs: [motiond/cmd/pose/bob]
+          key_exprs: [motiond/cmd/pose/bob, motiond/cmd/vehicle/bob]
         - id: bob-token
           messages: [liveliness_token]
           flows: [ingress]
@@ -114,3 +114,14 @@ zenoh:
           enable_mtls: true
       auth:
         usrpwd: {user: alice, password: change-me}
+# The UDP host adapters (docs/hosts.md) are off on the lab network. To run one here: set
+# <kind>_enabled: true with the hosts it reads (<kind>_allowed_hosts; <kind>_listen on the
+# address they send to), give the adapter an account named like <kind>_name with its two rules
+# (put on motiond/cmd/pose/<NAME>, its motiond/clients/<NAME> token), add it to the operators
+# (it engages, parks and resets), and put its credentials in the zenoh.client_session of the
+# adapter's copy of this file.
+hosts:
+  moog_enabled: false
+  moog_allowed_hosts: []
+  telemetry_enabled: false
+  telemetry_allowed_hosts: []

@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "motiond.commands.watchdog_cmd",
     "motiond.commands.recorder_cmd",
     "motiond.commands.cue_cmd",
+    "motiond.commands.host_cmd",
     "motiond.commands.view_cmd",
     "motiond.commands.report_cmd",
 )

@@ -72,6 +72,8 @@ def _expected(meta: Mapping[str, Any]) -> str:
         what = f"an array of shape {meta['shape']}"
     if meta["kind"] == "mapping":
         what = "a mapping"
+    if meta["kind"] == "strings":
+        what = "a list of strings"
     rng = ""
     if meta["lo"] is not None or meta["hi"] is not None:
         lo = "(-inf" if meta["lo"] is None else f"{meta['lo']:g}"
@@ -121,6 +123,10 @@ def _convert(path: str, value: Any, meta: Mapping[str, Any], factor: float) -> A
         if not isinstance(value, str) or not value:
             raise ConfigError(f"{path}: expected a non-empty string, got {value!r}")
         return value
+    if kind == "strings":
+        if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
+            raise ConfigError(f"{path}: expected a list of non-empty strings, got {value!r}")
+        return list(value)
     if kind == "mapping":
         if not isinstance(value, dict):
             raise ConfigError(f"{path}: expected a mapping, got {value!r}")
@@ -264,6 +270,7 @@ def _cross_checks(config: Config, where: str) -> None:
             f"({1e3 * (2 * loop_period + 3 * watchdog_period):g} ms)"
         )
     _cueing_checks(config, where)
+    _hosts_checks(config, where)
     _check_driver(config, where)
     _check_zenoh(config, where)
     try:
@@ -322,6 +329,62 @@ def _cueing_checks(config: Config, where: str) -> None:
     if not np.all(cue.rotation_limit < math.pi / 4) or not np.all(cue.translation_limit <= 1.0):
         raise ConfigError(
             f"{where}cueing: translation_limit must be <= 1 m and rotation_limit < 45°"
+        )
+
+
+def parse_udp_endpoint(text: str) -> tuple[str, int]:
+    """``ADDR:PORT`` (``[ADDR]:PORT`` for IPv6) as an IP literal and a port in 1..65535;
+    ValueError naming what is wrong."""
+    import ipaddress
+
+    host, sep, port = text.rpartition(":")
+    if not sep or not host:
+        raise ValueError(f"{text!r}: expected ADDR:PORT, e.g. 127.0.0.1:9991")
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    try:
+        address = str(ipaddress.ip_address(host))
+    except ValueError:
+        raise ValueError(f"{text!r}: {host!r} is not an IP address") from None
+    if not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"{text!r}: port {port!r} is not in 1..65535")
+    return address, int(port)
+
+
+def _hosts_checks(config: Config, where: str) -> None:
+    """The hosts section's rules (docs/hosts.md): endpoints, addresses, names."""
+    import ipaddress
+
+    from motiond.edge.protocol import CLIENT_NAME
+
+    hosts = config.hosts
+    for prefix in ("moog", "telemetry"):
+        key = f"{where}hosts.{prefix}"
+        try:
+            parse_udp_endpoint(getattr(hosts, f"{prefix}_listen"))
+        except ValueError as exc:
+            raise ConfigError(f"{key}_listen: {exc}") from None
+        allowed = getattr(hosts, f"{prefix}_allowed_hosts")
+        for i, address in enumerate(allowed):
+            try:
+                ipaddress.ip_address(address)
+            except ValueError:
+                raise ConfigError(
+                    f"{key}_allowed_hosts[{i}]: {address!r} is not an IP address"
+                ) from None
+        if getattr(hosts, f"{prefix}_enabled") and not allowed:
+            raise ConfigError(
+                f"{key}_allowed_hosts: empty while {prefix}_enabled is true: list the hosts "
+                "whose packets are read"
+            )
+        name = getattr(hosts, f"{prefix}_name")
+        if CLIENT_NAME.fullmatch(name) is None:
+            raise ConfigError(
+                f"{key}_name: {name!r} is not a client name: use 1-64 of A-Z a-z 0-9 _ -"
+            )
+    if hosts.moog_name == hosts.telemetry_name:
+        raise ConfigError(
+            f"{where}hosts: moog_name and telemetry_name are both {hosts.moog_name!r}: "
+            "two adapters with one name look like one client"
         )
 
 

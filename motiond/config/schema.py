@@ -42,8 +42,8 @@ def spec(
 ) -> Any:
     """A schema field: default, quantity (for unit suffixes), range [lo, hi], shape, kind.
 
-    ``kind`` is ``float``, ``int``, ``bool``, ``str``, ``array`` (numeric, of ``shape``) or
-    ``mapping`` (free-form, passed through). ``lo_open`` makes the lower bound exclusive.
+    ``kind`` is ``float``, ``int``, ``bool``, ``str``, ``strings`` (a list of non-empty
+    strings), ``array`` (numeric, of ``shape``) or ``mapping`` (free-form, passed through). ``lo_open`` makes the lower bound exclusive.
     """
     meta = {
         "quantity": quantity,
@@ -592,6 +592,32 @@ class CueingConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class HostsConfig:
+    """Live inputs through the cueing (docs/hosts.md): ``{prefix}/cmd/vehicle/<NAME>`` (cueing in
+    the bridge's process) and the two UDP host adapters (``motiond host moog|telemetry``, each a
+    client of the daemon in a process of its own). ``*_listen`` is ``ADDR:PORT`` (an IP literal:
+    loopback unless configured); ``*_allowed_hosts`` the source addresses whose packets are read
+    (others are dropped and counted); ``*_name`` the client name the adapter engages with;
+    ``*_rate_hz`` the host's packet rate, the cueing's sample period.
+    """
+
+    vehicle_input: bool = spec(True, None, kind="bool", doc="accept cmd/vehicle/<NAME>")
+    vehicle_rate_hz: float = spec(100.0, "frequency", lo=10.0, hi=1000.0, doc="cmd/vehicle rate")
+    moog_enabled: bool = spec(True, None, kind="bool", doc="`motiond host moog` may run")
+    moog_listen: str = spec("127.0.0.1:9991", None, kind="str", doc="ADDR:PORT")
+    moog_allowed_hosts: list[str] = spec(["127.0.0.1"], None, kind="strings", doc="IP addresses")
+    moog_name: str = spec("moog", None, kind="str", doc="client name")
+    moog_rate_hz: float = spec(60.0, "frequency", lo=10.0, hi=1000.0, doc="the host's rate")
+    telemetry_enabled: bool = spec(True, None, kind="bool", doc="`motiond host telemetry` may run")
+    telemetry_listen: str = spec("127.0.0.1:4123", None, kind="str", doc="ADDR:PORT")
+    telemetry_allowed_hosts: list[str] = spec(
+        ["127.0.0.1"], None, kind="strings", doc="IP addresses"
+    )
+    telemetry_name: str = spec("telemetry", None, kind="str", doc="client name")
+    telemetry_rate_hz: float = spec(100.0, "frequency", lo=10.0, hi=1000.0, doc="sender's rate")
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     """The whole effective configuration."""
 
@@ -614,6 +640,7 @@ class Config:
     plant: PlantConfig = field(default_factory=PlantConfig)
     recorder: RecorderConfig = field(default_factory=RecorderConfig)
     cueing: CueingConfig = field(default_factory=CueingConfig)
+    hosts: HostsConfig = field(default_factory=HostsConfig)
 
     def rigid_body(self) -> RigidBody:
         """Mass properties for the dynamics (§3.2): platform, its inertia and the actuators."""

@@ -16,15 +16,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motiond.config.schema import Config, CueingConfig
+from motiond.edge.protocol import ANGULAR_VELOCITY_MAX, SPECIFIC_FORCE_MAX
 from motiond.kinematics.rotation import cross, rotation_matrix
 from motiond.kinematics.workspace import clamp_pose, is_feasible
 
 Array = NDArray[np.float64]
 
 GRAVITY = 9.80665
-#: inputs beyond these are faults, not motion (m/s^2, rad/s)
-SPECIFIC_FORCE_MAX = 200.0
-ANGULAR_VELOCITY_MAX = 20.0
 
 
 class CueingInputError(ValueError):

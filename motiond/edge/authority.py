@@ -31,8 +31,10 @@ from motiond.config.schema import EnvelopeConfig
 from motiond.edge.protocol import (
     PoseCommand,
     Rejection,
+    VehicleCommand,
     decode_object,
     parse_pose_fields,
+    parse_vehicle_fields,
 )
 
 #: bytes of randomness in a session token (22 URL-safe characters)
@@ -170,6 +172,43 @@ class Authority:
         data = decode_object(payload)
         if isinstance(data, Rejection):
             return data
+        denied = self._denied(client, data)
+        if denied is not None:
+            return denied
+        result = parse_pose_fields(
+            data,
+            received,
+            envelope,
+            self._last_seq,
+            seq_required=self._seq_used,
+            session=self.session,
+        )
+        if isinstance(result, PoseCommand) and result.seq is not None:
+            self._last_seq = result.seq
+            self._seq_used = True
+        return result
+
+    def decide_vehicle(
+        self, client: str, payload: bytes, received: float
+    ) -> VehicleCommand | Rejection:
+        """A vehicle command that arrived on ``{prefix}/cmd/vehicle/<client>``: the rules of
+        :meth:`decide` (holder, token, the session's one ``seq`` stream). Never raises."""
+        data = decode_object(payload)
+        if isinstance(data, Rejection):
+            return data
+        denied = self._denied(client, data)
+        if denied is not None:
+            return denied
+        result = parse_vehicle_fields(
+            data, received, self._last_seq, seq_required=self._seq_used, session=self.session
+        )
+        if isinstance(result, VehicleCommand) and result.seq is not None:
+            self._last_seq = result.seq
+            self._seq_used = True
+        return result
+
+    def _denied(self, client: str, data: dict[str, Any]) -> Rejection | None:
+        """None when a command of ``client`` carrying ``data["token"]`` may be executed."""
         if not self.held:
             return Rejection(
                 "nobody holds the platform: engage first", {"client": client}, denied=True
@@ -188,18 +227,7 @@ class Authority:
                 {"client": client},
                 denied=True,
             )
-        result = parse_pose_fields(
-            data,
-            received,
-            envelope,
-            self._last_seq,
-            seq_required=self._seq_used,
-            session=self.session,
-        )
-        if isinstance(result, PoseCommand) and result.seq is not None:
-            self._last_seq = result.seq
-            self._seq_used = True
-        return result
+        return None
 
     def _set(self, session: int, client: str | None, token: str | None) -> None:
         self.session = session

@@ -8,6 +8,10 @@ the bridge adds one publisher thread. The control loop never waits on any of the
   and parsed (~10 µs); an accepted command replaces :meth:`CommandInbox.latest_pose` (a
   reference swap), a rejected one becomes a ``reject`` event and is counted. The bare
   ``{prefix}/cmd/pose`` answers every command with a rejection naming the new key.
+- ``{prefix}/cmd/vehicle/<NAME>`` (vehicle specific force and angular velocity) passes the same
+  authority and checks, then the cueing (:class:`motiond.cueing.stream.VehicleCueing`, in this
+  callback, in sample order) turns it into a pose command delivered like one (docs/hosts.md);
+  only where the bridge has a process of its own, so that the loop's process never runs it.
 - every service runs only for a query on its exact key: a wildcard query gets a reply that
   names the service and executes nothing.
 - ``{prefix}/srv/{engage,park,stop,reset,record,identify}`` and ``{prefix}/sim/{fault,clear}`` become
@@ -46,6 +50,7 @@ from motiond.edge.protocol import (
     PoseCommand,
     Rejection,
     StateSnapshot,
+    VehicleCommand,
     event_to_json,
     parse_service_request,
     rejection_event,
@@ -227,7 +232,9 @@ class Bridge:
     events the bridge makes itself (default: now). ``reply_timeout``: s the loop has to
     answer a request. ``inbox``: where commands and requests go (default: a new
     :class:`CommandInbox`). ``config_mapping``: what ``srv/config`` replies (default:
-    ``config_to_mapping(config)``). The session is open once the constructor returns; ``close()`` (or
+    ``config_to_mapping(config)``). ``vehicle_cueing``: run ``cmd/vehicle``'s cueing here (only a
+    bridge in a process of its own, not the loop's; else vehicle commands are rejected). The
+    session is open once the constructor returns; ``close()`` (or
     leaving the ``with`` block, also on an exception) undeclares everything and closes it.
     """
 
@@ -241,6 +248,7 @@ class Bridge:
         reply_timeout: float = REPLY_TIMEOUT,
         config_mapping: Mapping[str, Any] | None = None,
         inbox: CommandInbox | None = None,
+        vehicle_cueing: bool = False,
     ) -> None:
         self.config = config
         self.prefix = config.zenoh.prefix
@@ -279,7 +287,15 @@ class Bridge:
             "denied_commands": 0,
             "denied_requests": 0,
             "wildcard_queries": 0,
+            "vehicle_accepted": 0,
         }
+        self._vehicle: Any = None  # motiond.cueing.stream.VehicleCueing once made
+        self._vehicle_lock = threading.Lock()
+        self._vehicle_off = self._vehicle_refusal(config, vehicle_cueing)
+        if self._vehicle_off is None:  # made off the start's path: imports and warm-up take s
+            threading.Thread(
+                target=self._make_vehicle_cueing, name="motiond-bridge-cueing", daemon=True
+            ).start()
         self._session: zenoh.Session | None = None
         self._entities: list[Any] = []
         self._thread: threading.Thread | None = None
@@ -318,6 +334,9 @@ class Bridge:
             )
             self._entities.append(session.declare_subscriber(f"{p}/cmd/pose/*", self._on_pose))
             self._entities.append(session.declare_subscriber(f"{p}/cmd/pose", self._on_bare_pose))
+            self._entities.append(
+                session.declare_subscriber(f"{p}/cmd/vehicle/*", self._on_vehicle)
+            )
             services = [(f"srv/{name}", name) for name in LOOP_SERVICES]
             if sim_faults:
                 services += [(f"sim/{name}", kind) for name, kind in SIM_SERVICES.items()]
@@ -418,6 +437,64 @@ class Bridge:
             self._reject(rejection, key, peer=name[:64] or "?", source_info=sample.source_info)
         except Exception:  # never let a message kill the subscriber
             self._error("pose command")
+
+    @staticmethod
+    def _vehicle_refusal(config: Config, vehicle_cueing: bool) -> str | None:
+        """Why ``cmd/vehicle`` is refused here, or None when this bridge runs its cueing
+        (``vehicle_cueing``: the bridge has a process of its own, :mod:`motiond.edge.process`)."""
+        if not config.hosts.vehicle_input:
+            return "vehicle commands are off (hosts.vehicle_input: false)"
+        if not vehicle_cueing:
+            return (
+                "vehicle commands need zenoh.bridge_process: true (their cueing runs in the "
+                "bridge's process, never in the loop's)"
+            )
+        return None
+
+    def _make_vehicle_cueing(self) -> None:
+        try:
+            from motiond.cueing.stream import VehicleCueing  # scipy, osqp: only when on
+
+            self._vehicle = VehicleCueing(self.config)
+        except Exception:
+            self._vehicle_off = "the cueing could not be made (see the daemon's log)"
+            self._error("making the cueing")
+
+    def _on_vehicle(self, sample: zenoh.Sample) -> None:
+        """``{prefix}/cmd/vehicle/<NAME>``: authority and checks as for a pose command, then
+        the cueing; the pose command carries the vehicle sample's receive time (staleness)."""
+        received = time.monotonic()
+        try:
+            key = str(sample.key_expr)
+            name = key[len(self.prefix) + len("/cmd/vehicle/") :]
+            rejection: Rejection
+            if CLIENT_NAME.fullmatch(name) is None:
+                rejection = Rejection(
+                    f"{name[:64]!r} is not a client name: vehicle commands go to "
+                    f"{self.prefix}/cmd/vehicle/<NAME>",
+                    {"client": name[:64]},
+                    denied=True,
+                )
+            elif self._vehicle is None:
+                reason = self._vehicle_off or "the cueing is still starting: try again shortly"
+                rejection = Rejection(reason, {})
+            else:
+                payload = sample.payload.to_bytes()
+                with self._vehicle_lock:  # one sample after the other through the cueing
+                    with self._authority_lock:
+                        result = self.authority.decide_vehicle(name, payload, received)
+                    if isinstance(result, VehicleCommand):
+                        command = self._vehicle.pose_command(result)
+                        if isinstance(command, PoseCommand):
+                            self.inbox.deliver_pose(command)
+                            self.counters["accepted"] += 1
+                            self.counters["vehicle_accepted"] += 1
+                            return
+                        result = command
+                rejection = result
+            self._reject(rejection, key, peer=name[:64] or "?", source_info=sample.source_info)
+        except Exception:  # never let a message kill the subscriber
+            self._error("vehicle command")
 
     def _on_bare_pose(self, sample: zenoh.Sample) -> None:
         """The old command key: every command on it is rejected, naming the new one."""

@@ -89,6 +89,8 @@ class Client:
         self.token: str | None = None  # the session token of the last engage
         self._pose_pub: Any = None
         self._pose_key: str | None = None
+        self._vehicle_pub: Any = None
+        self._vehicle_key: str | None = None
         try:
             config = zenoh.Config.from_json5(json.dumps(client_config(endpoint, session)))
             self._session = zenoh.open(config)
@@ -115,13 +117,14 @@ class Client:
         if session is None:
             return
         self._session = None  # type: ignore[assignment]
-        for entity in [*self._subscribers, self._token, self._pose_pub]:
+        for entity in [*self._subscribers, self._token, self._pose_pub, self._vehicle_pub]:
             if entity is not None:
                 with contextlib.suppress(zenoh.ZError):  # gone with the session
                     entity.undeclare()
         self._subscribers.clear()
         self._token = None
         self._pose_pub = None
+        self._vehicle_pub = None
         session.close()
 
     def __enter__(self) -> Client:
@@ -249,6 +252,38 @@ class Client:
         self._pose_pub.put(json.dumps(message).encode())
         return self._seq
 
+    def send_vehicle(
+        self,
+        specific_force: Sequence[float],
+        angular_velocity: Sequence[float],
+        attitude: Sequence[float] | None = None,
+    ) -> int:
+        """Send a vehicle sample to ``{prefix}/cmd/vehicle/<NAME>`` (the daemon's cueing turns
+        it into a pose, docs/hosts.md): specific force (m/s^2) and angular velocity (rad/s),
+        vehicle frame, optionally the vehicle's roll, pitch, yaw (rad); with the next ``seq``
+        (one sequence with :meth:`send_pose`), ``stamp`` and the session token. Returns the
+        seq. ClientError before a successful :meth:`engage`."""
+        if self.token is None or self.name is None:
+            raise ClientError("not engaged: call engage() first (commands carry its token)")
+        key = f"{self.prefix}/cmd/vehicle/{self.name}"
+        if self._vehicle_key != key:
+            if self._vehicle_pub is not None:
+                self._vehicle_pub.undeclare()
+            self._vehicle_pub = self._session.declare_publisher(key, encoding=JSON, express=True)
+            self._vehicle_key = key
+        message: dict[str, Any] = {
+            "specific_force": _finite_list(specific_force, 3, "specific_force"),
+            "angular_velocity": _finite_list(angular_velocity, 3, "angular_velocity"),
+        }
+        if attitude is not None:
+            message["attitude"] = _finite_list(attitude, 3, "attitude")
+        self._seq += 1
+        message["seq"] = self._seq
+        message["stamp"] = time.time()
+        message["token"] = self.token
+        self._vehicle_pub.put(json.dumps(message).encode())
+        return self._seq
+
     def subscribe_state(self, callback: Callable[[dict[str, Any]], None]) -> None:
         """Call ``callback(state)`` with each ``{prefix}/state`` object (on a zenoh thread)."""
         self._subscribe(f"{self.prefix}/state", callback)
@@ -272,9 +307,13 @@ def _check_name(name: str) -> None:
 
 
 def _six(values: Sequence[float], what: str) -> list[float]:
+    return _finite_list(values, 6, what)
+
+
+def _finite_list(values: Sequence[float], n: int, what: str) -> list[float]:
     out = [float(v) for v in values]
-    if len(out) != 6:
-        raise ValueError(f"{what}: expected 6 numbers, got {len(out)}")
+    if len(out) != n:
+        raise ValueError(f"{what}: expected {n} numbers, got {len(out)}")
     if not all(math.isfinite(v) for v in out):
         raise ValueError(f"{what}: every number must be finite")
     return out

@@ -434,7 +434,13 @@ def _child_main(
     inbox = _ForwardingInbox(pose, requests, clients)
     try:
         bridge = Bridge(
-            config, listen, sim_faults, t0=t0, config_mapping=config_mapping, inbox=inbox
+            config,
+            listen,
+            sim_faults,
+            t0=t0,
+            config_mapping=config_mapping,
+            inbox=inbox,
+            vehicle_cueing=True,  # this process is not the loop's: cmd/vehicle's cueing runs here
         )
     except Exception as exc:  # the loop's process raises it
         status.put(str(exc))

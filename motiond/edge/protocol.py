@@ -632,3 +632,129 @@ def rejection_event(t: float, rejection: Rejection, source: str, suppressed: int
     if suppressed:
         values["suppressed_total"] = suppressed
     return Event(t, "reject", f"{source}: {rejection.reason}", values)
+
+
+# --- vehicle commands (cmd/vehicle/<NAME>, docs/cueing.md "Live inputs") ---------------------
+
+#: fields of a ``{prefix}/cmd/vehicle/<NAME>`` command
+VEHICLE_FIELDS = ("specific_force", "angular_velocity", "attitude", "seq", "stamp", "token")
+#: a vehicle sample beyond these is a fault, not motion (m/s^2, rad/s; the cueing's check too)
+SPECIFIC_FORCE_MAX = 200.0
+ANGULAR_VELOCITY_MAX = 20.0
+_VEHICLE_AXES = {
+    "specific_force": ("x", "y", "z"),
+    "angular_velocity": ("roll", "pitch", "yaw"),
+    "attitude": ("roll", "pitch", "yaw"),
+}
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleCommand:
+    """An accepted vehicle sample (docs/cueing.md "Live inputs"), vehicle frame (x forward,
+    y left, z up).
+
+    ``specific_force``: ``R^T (a + [0, 0, g])`` (m/s^2, ``[0, 0, 9.81]`` at rest), shape (3,);
+    ``angular_velocity``: rad/s, shape (3,); ``attitude``: the vehicle's roll, pitch, yaw (rad)
+    or None; ``seq``, ``stamp``, ``received``, ``session``: as in :class:`PoseCommand`.
+    """
+
+    specific_force: Array
+    angular_velocity: Array
+    attitude: Array | None
+    seq: int | None
+    stamp: float | None
+    received: float
+    session: int = 0
+
+
+def _triple(data: Mapping[str, Any], name: str, limit: float, unit: str) -> Array | Rejection:
+    """Three finite numbers (not booleans) within ±limit."""
+    raw = data[name]
+    axes = _VEHICLE_AXES[name]
+    if not isinstance(raw, list):
+        return Rejection(f"{name}: expected a list of 3 numbers, got {_kind(raw)}", {"field": name})
+    if len(raw) != 3:
+        return Rejection(
+            f"{name}: expected 3 numbers, got {len(raw)}", {"field": name, "length": len(raw)}
+        )
+    values: list[float] = []
+    for i, item in enumerate(raw):
+        if isinstance(item, bool) or not isinstance(item, (int, float)):
+            return Rejection(
+                f"{name}[{i}] ({axes[i]}): expected a number, got {_kind(item)}",
+                {"field": name, "index": i},
+            )
+        try:
+            value = float(item)
+        except OverflowError:
+            value = math.inf if item > 0 else -math.inf
+        if not math.isfinite(value):
+            return Rejection(
+                f"{name}[{i}] ({axes[i]}): not finite",
+                {"field": name, "index": i, "value": str(value)},
+            )
+        if not abs(value) <= limit:
+            return Rejection(
+                f"{name}[{i}] ({axes[i]}): {value:.6g} {unit} is outside ±{limit:.4g} {unit}",
+                {"field": name, "index": i, "value": value, "limit": limit, "unit": unit},
+            )
+        values.append(value)
+    out = np.array(values)
+    out.setflags(write=False)
+    return out
+
+
+def parse_vehicle_fields(
+    data: Mapping[str, Any],
+    received: float,
+    last_seq: int | None,
+    *,
+    seq_required: bool = False,
+    session: int = 0,
+) -> VehicleCommand | Rejection:
+    """A decoded ``{prefix}/cmd/vehicle/<NAME>`` command: ``{"specific_force": [fx, fy, fz],
+    "angular_velocity": [wx, wy, wz]}`` (vehicle frame; m/s^2 within ±200, rad/s within ±20)
+    with optional ``"attitude"`` (roll, pitch, yaw in rad, within ±pi), ``"seq"``, ``"stamp"``
+    and ``"token"`` (the authority's), under the rules of :func:`parse_pose_fields`. Never
+    raises."""
+    unknown = _unknown_fields(data, VEHICLE_FIELDS)
+    if unknown is not None:
+        return unknown
+    vectors: dict[str, Array | None] = {}
+    for name, limit, unit, required in (
+        ("specific_force", SPECIFIC_FORCE_MAX, "m/s^2", True),
+        ("angular_velocity", ANGULAR_VELOCITY_MAX, "rad/s", True),
+        ("attitude", math.pi, "rad", False),
+    ):
+        if data.get(name) is None:
+            if required:
+                return Rejection(
+                    f"{name}: missing; expected "
+                    '{"specific_force": [fx, fy, fz], "angular_velocity": [wx, wy, wz]}',
+                    {"field": name},
+                )
+            vectors[name] = None
+            continue
+        checked = _triple(data, name, limit, unit)
+        if isinstance(checked, Rejection):
+            return checked
+        vectors[name] = checked
+    # stamp and seq exactly as a pose command's: one set of rules for both streams
+    rest = {key: data[key] for key in ("seq", "stamp") if key in data}
+    timing = parse_pose_fields(
+        {"pose": [0.0] * 6, **rest},
+        received,
+        _ANY_ENVELOPE,
+        last_seq,
+        seq_required=seq_required,
+        session=session,
+    )
+    if isinstance(timing, Rejection):
+        return timing
+    f, w = vectors["specific_force"], vectors["angular_velocity"]
+    assert f is not None and w is not None
+    return VehicleCommand(f, w, vectors["attitude"], timing.seq, timing.stamp, received, session)
+
+
+#: parse_vehicle_fields checks seq and stamp through parse_pose_fields with a neutral pose
+_ANY_ENVELOPE = EnvelopeConfig()
