@@ -33,8 +33,13 @@ from motiond.identification import (
 from motiond.kinematics import _setpoint
 from motiond.kinematics.forward import ForwardKinematics
 from motiond.kinematics.stewart import condition_number, inverse_kinematics, jacobian
-from motiond.kinematics.workspace import clamp_pose
-from motiond.trajectory import StreamShaper, StreamTracker, TrajectoryGenerator
+from motiond.kinematics.workspace import CLAMP_SAMPLES, clamp_pose, is_feasible
+from motiond.trajectory import (
+    StreamShaper,
+    StreamTracker,
+    TrajectoryGenerator,
+    braking_distance,
+)
 from safety.modes import Mode, ModeMachine, Transition
 from safety.rules import InputMonitor, Reaction, SafetyLimits, Trip
 from safety.watchdog import WatchdogStatus
@@ -59,6 +64,10 @@ MANEUVER_COMMAND_PERIOD = 0.01
 #: the trajectory is re-planned on a new command at most this often (s); the commands in
 #: between still feed the stream's hold, and the plan extrapolates each command by its age
 REPLAN_INTERVAL = 0.002
+#: a park from a setpoint faster than this fraction of a Table 1.2 limit stops first
+PARK_FROM_REST = 0.01
+#: a stop that would leave the workspace brakes this much harder than the boundary needs
+STOP_MARGIN = 1.25
 
 
 _IDENTIFICATION_OFF = "identification is off (control.identification: false)"
@@ -230,6 +239,9 @@ class Controller:
         self._target_rel = np.zeros(6)  # where engaging, holding or parking is going
         self._trajectory_failed = False
         self._move_deadline = math.inf
+        # a park's leg under way: "stop" (braking first), "neutral" (the way through it), ""
+        self._park_stage = ""
+        self._stop_work = np.zeros(6)
         self._move_warned = False
         self._measured_b = self.neutral.copy()
         self._base = np.ascontiguousarray(self.geometry.base_joints)
@@ -781,35 +793,102 @@ class Controller:
         elif mode in (Mode.HOLDING, Mode.PARKING):
             if not self.use_trajectory:  # raw setpoints: the generator starts where they are
                 traj.reset(current, self._setpoint_vel)
-            if mode == Mode.HOLDING:  # a stop brakes gently, under 0.5 g (docs/safety.md)
-                env = self.config.envelope
-                braking = self.config.limits.stop_acceleration
-                traj.set_limits_park(env.velocity, braking)
-                # where a stop at that rate comes to rest, v |v| / (2 a), so it does not
-                # come back; rotations brake at the same fraction of their limit
-                fraction = min(braking / env.acceleration, 1.0)
-                v = self._setpoint_vel
-                self._target_rel[:3] = current[:3] + v[:3] * np.abs(v[:3]) / (2.0 * braking)
-                self._target_rel[3:] = current[3:] + v[3:] * np.abs(v[3:]) / (
-                    2.0 * fraction * env.angular_acceleration
-                )
-                stop_b = clamp_pose(
-                    self.geometry, self.workspace, self._setpoint_b, self._target_rel + self.neutral
-                ).pose  # inside the workspace, as every target
-                np.subtract(stop_b, self.neutral, out=self._target_rel)
+            self._park_stage = ""
+            if mode == Mode.HOLDING:
+                self._plan_stop()
+            elif self._moving():  # a park from a moving state stops first, as a stop does
+                self._park_stage = "stop"
+                self._plan_stop()
             else:
-                traj.set_limits_park(self.config.park.speed, self.config.park.acceleration)
-                self._target_rel[:] = 0.0
-                self._target_rel[2] = self.config.park.heave
-            traj.set_target(self._target_rel)
+                self._plan_park(now)
         if mode == Mode.ENGAGING:
             self._target_rel[:] = 0.0
-        if mode in (Mode.ENGAGING, Mode.PARKING):  # how long the move should take, with margin
-            distance = float(
-                np.max(np.abs(self._target_rel[:3] - self._measured_b[:3] + self.neutral[:3]))
-            )
+            distance = float(np.max(np.abs(self._measured_b[:3] - self.neutral[:3])))
             self._move_deadline = now + distance / self.config.park.speed + MOVE_SLACK
             self._move_warned = False
+
+    def _moving(self) -> bool:
+        """Whether the setpoint moves (faster than PARK_FROM_REST of the Table 1.2 limits on
+        some axis, or accelerates): a park from there brakes at the stop's rate first."""
+        env = self.config.envelope
+        v, a = self._setpoint_vel, self._setpoint_acc
+        return bool(
+            np.any(np.abs(v[:3]) > PARK_FROM_REST * env.velocity)
+            or np.any(np.abs(v[3:]) > PARK_FROM_REST * env.angular_velocity)
+            or np.any(np.abs(a[:3]) > PARK_FROM_REST * env.acceleration)
+            or np.any(np.abs(a[3:]) > PARK_FROM_REST * env.angular_acceleration)
+        )
+
+    def _stop_distance(self, fraction: float) -> Array:
+        """Per axis, how far (m, rad, signed) the setpoint runs on before it is at rest when
+        it brakes at ``fraction`` of the Table 1.2 accelerations with the trajectory jerk:
+        its acceleration ramped to zero at the jerk (``v t + a t^2 / 3``, t = |a| / j), then
+        :func:`~motiond.trajectory.braking_distance` from the speed it has then."""
+        env = self.config.envelope
+        out = self._stop_work
+        for i in range(6):
+            rotation = i >= 3
+            limit = env.angular_acceleration if rotation else env.acceleration
+            jerk = env.angular_jerk if rotation else env.jerk
+            v, a = float(self._setpoint_vel[i]), float(self._setpoint_acc[i])
+            t = abs(a) / jerk
+            v_end = v + a * t / 2.0
+            out[i] = (
+                v * t
+                + a * t * t / 3.0
+                + math.copysign(braking_distance(v_end, fraction * limit, jerk), v_end)
+            )
+        return out
+
+    def _plan_stop(self) -> None:
+        """Brake to rest where that takes the setpoint (docs/safety.md "Stop and park"): at
+        ``limits.stop_acceleration`` (< 0.5 g; rotations at the same fraction of theirs) when
+        that stop is inside the workspace, else harder, up to the Table 1.2 accelerations, so
+        that it comes to rest at the workspace's boundary along its way."""
+        env = self.config.envelope
+        fraction = min(self.config.limits.stop_acceleration / env.acceleration, 1.0)
+        run = self._stop_distance(fraction)
+        stop_b = self._setpoint_b + run
+        clamped = clamp_pose(self.geometry, self.workspace, self._setpoint_b, stop_b)
+        if clamped.clamped and fraction < 1.0:
+            ahead = float(np.max(np.abs(run)))
+            reach = float(np.max(np.abs(clamped.pose - self._setpoint_b))) / ahead if ahead else 0.0
+            fraction = min(fraction * STOP_MARGIN / max(reach, 1e-3), 1.0)
+            stop_b = self._setpoint_b + self._stop_distance(fraction)
+            clamped = clamp_pose(self.geometry, self.workspace, self._setpoint_b, stop_b)
+        traj = self.trajectory
+        traj.set_limits_park(env.velocity, fraction * env.acceleration)
+        np.subtract(clamped.pose, self.neutral, out=self._target_rel)  # inside the workspace
+        traj.set_target(self._target_rel)
+
+    def _plan_park(self, now: float, direct: bool = False) -> None:
+        """From rest to the park pose at the park's limits; through neutral first when the
+        straight way leaves the workspace (the park pose is engage's start, below neutral)."""
+        park = self.config.park
+        traj = self.trajectory
+        traj.set_limits_park(park.speed, park.acceleration)
+        self._target_rel[:] = 0.0
+        self._target_rel[2] = park.heave
+        if not direct and not self._segment_feasible(
+            self._setpoint_b, self._target_rel + self.neutral
+        ):
+            self._park_stage = "neutral"  # then, from neutral, the park pose (direct)
+            self._target_rel[2] = 0.0
+        traj.set_target(self._target_rel)
+        distance = float(
+            np.max(np.abs(self._target_rel[:3] - self._measured_b[:3] + self.neutral[:3]))
+        )
+        self._move_deadline = now + distance / park.speed + MOVE_SLACK
+        self._move_warned = False
+
+    def _segment_feasible(self, start_b: Array, end_b: Array) -> bool:
+        """Whether the straight way from ``start_b`` to ``end_b`` (base frame) stays inside the
+        workspace, at CLAMP_SAMPLES points and the end."""
+        step = end_b - start_b
+        return all(
+            is_feasible(self.geometry, self.workspace, start_b + (k / CLAMP_SAMPLES) * step)
+            for k in range(1, CLAMP_SAMPLES + 1)
+        )
 
     def _identify(self, pose_b: Array, inputs: DriverInputs, dt: float, fk_ok: bool) -> None:
         """Feed the load identifier the measured pose and leg forces ``(P_c - P_s) A + P_s (A -
@@ -974,6 +1053,10 @@ class Controller:
                     },
                 )
             )
+        if done and mode == Mode.PARKING and self._park_stage:  # a leg of the park is done
+            stage, self._park_stage = self._park_stage, ""
+            self._plan_park(now, direct=stage == "neutral")
+            done = False
         if done and mode == Mode.ENGAGING and self._arrived(self._zero6, pose_b):
             self._transition(m.reached_neutral(now), now)
         elif done and mode == Mode.PARKING and self._arrived(self._target_rel, pose_b):

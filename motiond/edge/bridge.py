@@ -291,8 +291,11 @@ class Bridge:
         }
         self._vehicle: Any = None  # motiond.cueing.stream.VehicleCueing once made
         self._vehicle_lock = threading.Lock()
+        self._vehicle_made = threading.Event()  # set once the cueing is made (or failed)
         self._vehicle_off = self._vehicle_refusal(config, vehicle_cueing)
-        if self._vehicle_off is None:  # made off the start's path: imports and warm-up take s
+        if self._vehicle_off is not None:
+            self._vehicle_made.set()
+        else:  # made on a thread of its own, alongside Zenoh's start: imports and warm-up take s
             threading.Thread(
                 target=self._make_vehicle_cueing, name="motiond-bridge-cueing", daemon=True
             ).start()
@@ -459,6 +462,14 @@ class Bridge:
         except Exception:
             self._vehicle_off = "the cueing could not be made (see the daemon's log)"
             self._error("making the cueing")
+        finally:
+            self._vehicle_made.set()
+
+    def wait_for_cueing(self, timeout: float) -> bool:
+        """Wait until ``cmd/vehicle``'s cueing is made (or failed, or is not run here), at most
+        ``timeout`` s; True when it is settled. The bridge process reports itself started
+        only then, so that a daemon that answers accepts vehicle commands (docs/hosts.md)."""
+        return self._vehicle_made.wait(timeout)
 
     def _on_vehicle(self, sample: zenoh.Sample) -> None:
         """``{prefix}/cmd/vehicle/<NAME>``: authority and checks as for a pose command, then

@@ -17,6 +17,7 @@ It exits when told to, or when the daemon's process disappears.
 from __future__ import annotations
 
 import itertools
+import logging
 import math
 import multiprocessing as mp
 import os
@@ -51,7 +52,10 @@ STATE_SCALARS = 11
 LOAD_SCALARS = 10
 LOAD_SIZE = LOAD_SCALARS + 6 * 3
 STATE_SIZE = STATE_SCALARS + 8 * 6 + len(LOOP_KEYS) + LOAD_SIZE
-STARTUP_TIMEOUT = 30.0
+#: s the child waits for cmd/vehicle's cueing (imports, warm-up) before it reports started
+CUEING_STARTUP_TIMEOUT = 15.0
+#: s the parent waits for the child's report: its start, Zenoh's and the cueing's wait
+STARTUP_TIMEOUT = 30.0 + CUEING_STARTUP_TIMEOUT
 #: s the child waits for a state or an event before it checks whether it should stop
 FORWARD_WAIT = 0.05
 
@@ -447,6 +451,12 @@ def _child_main(
         pose.close()
         state.close()
         return
+    if not bridge.wait_for_cueing(CUEING_STARTUP_TIMEOUT):  # vehicle commands wait for it
+        logging.getLogger(__name__).warning(
+            "cmd/vehicle's cueing not ready after %.0f s: vehicle commands are rejected until "
+            "it is",
+            CUEING_STARTUP_TIMEOUT,
+        )
     status.put("ready")
 
     def answer_replies() -> None:
