@@ -799,6 +799,8 @@ class Controller:
             elif self._moving():  # a park from a moving state stops first, as a stop does
                 self._park_stage = "stop"
                 self._plan_stop()
+                self._move_deadline = now + MOVE_SLACK  # the park's own once it is at rest
+                self._move_warned = False
             else:
                 self._plan_park(now)
         if mode == Mode.ENGAGING:
