@@ -156,6 +156,40 @@ def test_commands_requests_state_and_liveliness_cross_the_process() -> None:
             player.join(timeout=2)
 
 
+def test_vehicle_commands_are_accepted_once_the_process_has_started() -> None:
+    """Right after the bridge process reports started, a client engages (a thread plays the
+    loop and grants the session) and sends one vehicle sample: it reaches the loop's side as
+    a pose command of that session, not a "cueing is still starting" rejection."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with BridgeProcess(load_config(None), listen=endpoint) as bridge, Client(endpoint) as client:
+        events: list[dict[str, object]] = []
+        client.subscribe_events(events.append)
+        stop = threading.Event()
+
+        def loop() -> None:
+            while not stop.is_set():
+                request = bridge.inbox.pop_request()
+                if request is not None:
+                    grant = {"client": "tester", "token": "tok-" + "v" * 20, "session": 1}
+                    request.reply({"ok": True, "mode": "engaged", **grant})
+                time.sleep(0.001)
+
+        player = threading.Thread(target=loop, daemon=True)
+        player.start()
+        try:
+            client.engage("tester")
+            client.send_vehicle([1.0, 0.0, 9.81], [0.0, 0.0, 0.0])
+            wait_until(
+                lambda: bridge.inbox.latest_pose() is not None or bool(events), "the pose command"
+            )
+            assert not events, events
+            cmd = bridge.inbox.latest_pose()
+            assert cmd is not None and cmd.session == 1 and cmd.velocity is not None
+        finally:
+            stop.set()
+            player.join(timeout=2)
+
+
 def test_a_port_in_use_is_a_clear_error() -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with (
