@@ -288,12 +288,14 @@ def test_vehicle_input_refused_without_a_bridge_process() -> None:
 class HostsDaemon(Daemon):
     """The test daemon (tests/configs/daemon.yaml) with a park pose 0.1 m below neutral (on the
     loaded VM a 0.5 m park took 30-55 s) and the command stream stale after 0.5 s, not 0.1 s
-    (the niced test process, which streams, was measured silent for more than 0.1 s there)."""
+    (the niced test process, which streams, was measured silent for more than 0.1 s there), and
+    cmd/vehicle on (tests/configs/daemon.yaml turns it off for the other daemon tests)."""
 
     def __init__(self, tmp: Path) -> None:
         data = yaml.safe_load(CONFIG.read_text())
         data["park"] = {"heave": -0.1}
         data.setdefault("limits", {})["command_stale_time"] = 0.5
+        data.setdefault("hosts", {})["vehicle_input"] = True  # off in the other daemon tests
         config = tmp / "daemon.yaml"
         config.write_text(yaml.safe_dump(data))
         self.port = free_port()

@@ -15,3 +15,7 @@ driver:
   name: sim
 recorder:
   directory: /tmp/motiond-test-recordings
+hosts:
+  vehicle_input: false            # no cmd/vehicle cueing in the bridge: its start (2-4 s, which
+                                  # the bridge process waits for) is not these tests'; tests/test_hosts.py
+                                  # turns it on

@@ -25,3 +25,7 @@ driver:
     fd: true
     missed_frames: 500
     counter_gap_max: 1
+hosts:
+  vehicle_input: false            # no cmd/vehicle cueing in the bridge: its start (2-4 s, which
+                                  # the bridge process waits for) is not these tests'; tests/test_hosts.py
+                                  # turns it on
