@@ -1479,14 +1479,16 @@ class StreamTracker:
         np.add(s.acceleration, a, out=w)
         w *= 0.5 * dt
         w += s.velocity  # next velocity (the acceleration is linear over the period)
-        vlim = gen._velocity_limit
+        vlim, jerk = gen._velocity_limit, gen._jerk
         vlist = w.tolist()
-        for i in range(AXES):
-            if abs(vlist[i]) > vlim[i]:
+        for i in range(AXES):  # the speed once the acceleration has ramped to 0: |v| + a^2/2J
+            v, acc = vlist[i], alist[i]
+            speed = abs(v) + (0.5 * acc * acc / jerk[i] if acc * v > 0.0 else 0.0)
+            if not (speed <= vlim[i]):
                 return False
         # next pose: p + v dt + a dt^2/2 + u dt^3/6
         plist = (s.pose + dt * (s.velocity + dt * (0.5 * s.acceleration + (dt / 6.0) * u))).tolist()
-        jerk, high = gen._jerk, gen._high
+        high = gen._high
         for i in range(AXES):
             v, acc = vlist[i], alist[i]
             room = (high[i] - plist[i]) if v >= 0.0 else (high[i] + plist[i])  # to the face ahead
