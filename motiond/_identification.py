@@ -3,9 +3,9 @@
 :func:`identify_step_kernel`: the state-variable filter of the measured pose and leg forces
 (every cycle) and, on a sample cycle, the inverse-dynamics regressor of eqs. 4.72-4.80 with
 its measured side, accumulated into the normal equations with forgetting.
-:func:`identify_solve_kernel`: the posterior ``(Φ^T Φ / σ² + prior)^-1`` (5x5, Gauss-Jordan),
+:func:`identify_solve_kernel`: the posterior ``(Φ^T Φ / σ² + prior)^-1`` (6x6, Gauss-Jordan),
 the estimate and the residual sum of squares. Plain numpy spends 0.1-0.3 ms per sample in
-call overhead on 6x5 arrays; compiled it is a few µs. Valid Python as written (the tests run
+call overhead on 6x6 arrays; compiled it is a few µs. Valid Python as written (the tests run
 it uncompiled against the numpy reference of :class:`~motiond.identification.LoadIdentifier`).
 Units SI; poses base frame; actuators 1-6.
 """
@@ -22,14 +22,25 @@ from motiond.kinematics._compiled import _leg, _rotation
 
 Array = NDArray[np.float64]
 
-#: parameters θ = [m, s_x, s_y, s_z, f_c]
-N_THETA = 5
+#: parameters θ = [m, s_x, s_y, s_z, f_c, f_u]: f_c the Coulomb friction of the legs whose
+#: motion supports it, f_u that of the others (a nuisance parameter, never reported: it keeps
+#: their friction out of the load and out of f_c)
+N_THETA = 6
 #: layout of ``params``: filter angular frequency (rad/s), mass, Ixx, Iyy, Izz (about the
 #: centre of mass, platform frame), moving mass per actuator, gravity, viscous damping B,
-#: platform radius (the moment rows' scale), friction speed scale v_c
-PARAMS_SIZE = 10
-#: layout of ``filt``: filtered pose, its rate, its acceleration, forces, their rate (6 each)
-FILTER_SIZE = 30
+#: platform radius (the moment rows' scale), friction speed scale v_c, the leg-rate filter's
+#: angular frequency (rad/s), the excitation window (s), the least leg speed RMS (m/s) and
+#: stroke RMS (m) that support friction
+PARAMS_SIZE = 14
+#: layout of ``filt``: filtered pose, its rate, its acceleration, forces, their rate (6 each,
+#: 0-29); per leg: last length (30), fast length rate (36), the friction's smooth sign of that
+#: rate through the pose filter and its rate (42, 48), the reference length (54), windowed sums
+#: of rate², length and length² (60, 66, 72, both from the reference); the window's weight (78)
+#: and whether the lengths are primed (79)
+FILTER_SIZE = 80
+#: offsets into ``filt``
+F_LENGTH, F_RATE, F_SIGN, F_SIGN_RATE, F_REF = 30, 36, 42, 48, 54
+F_SPEED2, F_STROKE1, F_STROKE2, F_WEIGHT, F_PRIMED = 60, 66, 72, 78, 79
 #: scratch floats the kernels need
 WORK_SIZE = 120
 
@@ -60,18 +71,33 @@ def identify_step_kernel(
     work: Array,
 ) -> int:
     """One cycle: filter ``pose`` (base frame, m, rad) and ``forces`` (hydraulic, N) by ``h`` s
-    (x'' = w² (u - x) - 2 w x', semi-implicit); with ``sample``, the regressor ``phi`` (6x5)
-    and measured side ``y`` (6) at the filtered state, then ``info = lam info + phi^T phi``,
-    ``b = lam b + phi^T y``, ``sums = [lam yy + y.y, lam n + 6]``.
+    (x'' = w² (u - x) - 2 w x', semi-implicit); the legs' lengths at ``pose`` (eq. 2.5),
+    their rate (difference, first-order low-pass at ``params[10]``), the friction's smooth sign
+    ``tanh(l̇ / v_c)`` of that rate through the same filter as the forces (so the friction
+    column carries the forces' lag), and the legs' windowed speed and stroke (the
+    excitation). With ``sample``, the regressor ``phi`` (6 x N_THETA) and measured side ``y``
+    (6) at the filtered state, then ``info = lam info + phi^T phi``, ``b = lam b + phi^T y``,
+    ``sums = [lam yy + y.y, lam n + 6]``. A leg's friction enters column 4 (f_c) when its
+    speed RMS and stroke RMS over the window reach ``params[12]``, ``params[13]``, column 5
+    (f_u) otherwise.
 
-    Returns -1 (pose not finite: nothing changed), -2 (forces not finite: nothing changed),
-    0 (filtered), 1 (filtered and sampled), 2 (filtered; the sample was not finite or J was
-    singular: not accumulated).
+    Returns -1 (pose not finite or a leg of zero length: nothing changed), -2 (forces not
+    finite: nothing changed), 0 (filtered), 1 (filtered and sampled), 2 (filtered; the sample
+    was not finite or J was singular: not accumulated).
     """
     if not _finite6(pose):
         return -1
     if not _finite6(forces):
         return -2
+    R = work[0:9].reshape((3, 3))
+    J = work[9:45].reshape((6, 6))
+    lengths = work[84:90]
+    _rotation(pose, R)
+    for i in range(6):
+        length = _leg(base, plat, pose, R, i, J)[6]
+        if not (length > 0.0):
+            return -1
+        lengths[i] = length
     w = params[0]
     for k in range(6):
         a = (pose[k] - filt[k]) * (w * w) - (2.0 * w) * filt[6 + k]
@@ -80,12 +106,44 @@ def identify_step_kernel(
         filt[k] += h * filt[6 + k]
         filt[24 + k] += h * (w * w * (forces[k] - filt[18 + k]) - 2.0 * w * filt[24 + k])
         filt[18 + k] += h * filt[24 + k]
+    vc = params[9]
+    if filt[F_PRIMED] == 0.0:  # the first cycle: the legs at rest, the window empty
+        for i in range(6):
+            filt[F_LENGTH + i] = lengths[i]
+            filt[F_REF + i] = lengths[i]
+            filt[F_RATE + i] = 0.0
+            filt[F_SIGN + i] = 0.0
+            filt[F_SIGN_RATE + i] = 0.0
+            filt[F_SPEED2 + i] = 0.0
+            filt[F_STROKE1 + i] = 0.0
+            filt[F_STROKE2 + i] = 0.0
+        filt[F_WEIGHT] = 0.0
+        filt[F_PRIMED] = 1.0
+    wh = params[10] * h
+    smooth = wh / (1.0 + wh)
+    decay = math.exp(-h / params[11])
+    filt[F_WEIGHT] = decay * filt[F_WEIGHT] + 1.0
+    for i in range(6):
+        rate = filt[F_RATE + i] + smooth * (
+            (lengths[i] - filt[F_LENGTH + i]) / h - filt[F_RATE + i]
+        )
+        filt[F_RATE + i] = rate
+        filt[F_LENGTH + i] = lengths[i]
+        sign = math.tanh(rate / vc)
+        filt[F_SIGN_RATE + i] += h * (
+            w * w * (sign - filt[F_SIGN + i]) - 2.0 * w * filt[F_SIGN_RATE + i]
+        )
+        filt[F_SIGN + i] += h * filt[F_SIGN_RATE + i]
+        d = lengths[i] - filt[F_REF + i]
+        filt[F_SPEED2 + i] = decay * filt[F_SPEED2 + i] + rate * rate
+        filt[F_STROKE1 + i] = decay * filt[F_STROKE1 + i] + d
+        filt[F_STROKE2 + i] = decay * filt[F_STROKE2 + i] + d * d
     if not sample:
         return 0
-    ma, g, visc, radius, vc = params[5], params[6], params[7], params[8], params[9]
+    ma, g, visc, radius = params[5], params[6], params[7], params[8]
+    speed_min, stroke_min = params[12], params[13]
+    weight = filt[F_WEIGHT]
     p = filt[0:6]
-    R = work[0:9].reshape((3, 3))
-    J = work[9:45].reshape((6, 6))
     _rotation(p, R)
     cp, sp = math.cos(p[4]), math.sin(p[4])
     cy, sy = math.cos(p[5]), math.sin(p[5])
@@ -102,6 +160,7 @@ def identify_step_kernel(
     lx, ly, lz = filt[12], filt[13], filt[14] + g  # a + g e_z
     transmitted = work[45:51]
     tanh_v = work[51:57]
+    supported = work[90:96]
     for i in range(6):
         r0, r1, r2, n0, n1, n2, length = _leg(base, plat, p, R, i, J)
         if not (length > 0.0):
@@ -127,15 +186,26 @@ def identify_step_kernel(
         )
         # the force the leg transmits, less the unknown friction (eq. 4.85, moving mass)
         transmitted[i] = filt[18 + i] - visc * ld - ma * (l_ddot + g * n2)
-        tanh_v[i] = math.tanh(ld / vc)
+        tanh_v[i] = filt[F_SIGN + i]
+        mean = filt[F_STROKE1 + i] / weight
+        stroke2 = filt[F_STROKE2 + i] / weight - mean * mean
+        supported[i] = (
+            1.0
+            if filt[F_SPEED2 + i] / weight >= speed_min * speed_min
+            and stroke2 >= stroke_min * stroke_min
+            else 0.0
+        )
     for r in range(6):
         s = 0.0
         t = 0.0
+        u = 0.0
         for i in range(6):
             s += J[i, r] * transmitted[i]
-            t += J[i, r] * tanh_v[i]
+            t += J[i, r] * tanh_v[i] * supported[i]
+            u += J[i, r] * tanh_v[i] * (1.0 - supported[i])
         y[r] = s
         phi[r, 4] = t
+        phi[r, 5] = u
     # y[3:] -= I_b α + ω × I_b ω with I_b = R diag(I) R^T
     Ib = work[57:66].reshape((3, 3))
     for r in range(3):
@@ -225,15 +295,15 @@ def identify_solve_kernel(
     work: Array,
 ) -> float:
     """The posterior mean ``theta`` and covariance ``cov0 = (info / noise² + diag(prior_info))^-1``
-    (Gauss-Jordan with partial pivoting), ``rhs = b / noise² + prior_info prior_mean``.
+    (N_THETA x N_THETA, Gauss-Jordan with partial pivoting), ``rhs = b / noise² + prior_info prior_mean``.
 
     Returns the residual sum of squares ``yy - 2 θ·b + θ^T info θ`` (N²), or -1.0 when the
     matrix is singular (theta and cov0 then undefined).
     """
     n = N_THETA
     inv_n2 = 1.0 / (noise * noise)
-    A = work[0:25].reshape((5, 5))
-    rhs = work[25:30]
+    A = work[0 : n * n].reshape((n, n))
+    rhs = work[n * n : n * n + n]
     for r in range(n):
         for c in range(n):
             A[r, c] = info[r, c] * inv_n2

@@ -52,8 +52,11 @@ from motiond.kinematics.stewart import Geometry, jacobian_from_legs, leg_state
 
 Array = NDArray[np.float64]
 
-#: the parameters, in order
-PARAMETERS = ("mass", "first_moment_x", "first_moment_y", "first_moment_z", "friction")
+#: the parameters, in order (the last: the friction of the legs whose motion does not
+#: support an estimate, a nuisance parameter never reported)
+PARAMETERS = (
+    "mass", "first_moment_x", "first_moment_y", "first_moment_z", "friction", "friction_unsupported"
+)  # fmt: skip
 N_THETA = _kernels.N_THETA
 #: assumed noise of one equation (N): pressure noise through J^T, acceleration noise
 NOISE = 30.0
@@ -70,6 +73,15 @@ MIN_TIME = 0.5
 SOLVE_EVERY = 5
 #: speed scale (m/s) of the friction's smooth sign in the regressor
 FRICTION_VELOCITY = 0.005
+#: the leg rate for the friction's sign: the difference of the lengths through a first-order
+#: low-pass at this frequency (Hz; 3° of lag at 3 Hz)
+LEG_RATE_HZ = 50.0
+#: a leg's friction is estimated (column f_c) only while its speed RMS and its stroke RMS
+#: over the last EXCITATION_TIME s (exponential window) reach these (m/s, m): below them a
+#: seal's friction is not what tanh(l̇/v_c) says (sticking, the smooth sign's linear part)
+EXCITATION_TIME = 1.0
+FRICTION_SPEED_MIN = 0.02
+FRICTION_STROKE_MIN = 0.002
 
 
 #: why an estimate is not accepted (``LoadEstimate.reason_code``); 0: accepted
@@ -137,6 +149,18 @@ class LoadEstimate:
     accepted_com: Array = field(default_factory=lambda: np.zeros(3))
     accepted_friction: float = 0.0
     accepted_at: float = math.nan  # s of samples when first accepted
+    #: ``none`` (no friction estimate accepted yet), ``estimated`` (the last verdict accepted
+    #: this solution's friction), ``held`` (the data do not support a new one: the last
+    #: accepted friction stays); ``friction_reason`` says why when not ``estimated``
+    friction_status: str = "none"
+    friction_reason: str = ""
+
+    @property
+    def friction_text(self) -> str:
+        """``friction_status``, with ``: <reason>`` when there is one."""
+        if self.friction_reason:
+            return f"{self.friction_status}: {self.friction_reason}"
+        return self.friction_status
 
 
 class LoadIdentifier:
@@ -214,9 +238,9 @@ class LoadIdentifier:
         self._lambda = math.exp(-self._decimation * period / memory_s)
         self._radius = platform_radius
         m = body.mass
-        self._prior_mean = np.array([m, *(m * body.com_offset), 0.0])
+        self._prior_mean = np.array([m, *(m * body.com_offset), 0.0, 0.0])
         # prior: ±50 % of the mass, ±0.2 m of centre of mass, ±1000 N of friction (1 sigma)
-        self._prior_diag = 1.0 / np.array([0.5 * m, 0.2 * m, 0.2 * m, 0.2 * m, 1000.0]) ** 2
+        self._prior_diag = 1.0 / np.array([0.5 * m, 0.2 * m, 0.2 * m, 0.2 * m, 1000.0, 1000.0]) ** 2
         self._prior_info = np.diag(self._prior_diag)
         # filter state: pose, its rate and acceleration, forces and their rate (views of one
         # array, which the kernel works on)
@@ -238,7 +262,8 @@ class LoadIdentifier:
         self._plat = np.ascontiguousarray(geometry.platform_joints, dtype=np.float64)
         self._params = np.array(
             [self._w, m, *body.inertia, body.moving_mass, body.gravity, viscous_damping,
-             platform_radius, FRICTION_VELOCITY]
+             platform_radius, FRICTION_VELOCITY, 2.0 * math.pi * LEG_RATE_HZ, EXCITATION_TIME,
+             FRICTION_SPEED_MIN, FRICTION_STROKE_MIN]
         )  # fmt: skip
         self.compiled = compiled
         self._step_kernel = _kernels.load_step_kernel() if compiled else None
@@ -317,6 +342,7 @@ class LoadIdentifier:
         self._pv[:] = 0.0
         self._f[:] = forces
         self._fv[:] = 0.0
+        self._filt[_kernels.F_PRIMED] = 0.0  # the legs' rates and window start next cycle
         self._have = True
         self._cycle = 0
         return False
@@ -330,6 +356,10 @@ class LoadIdentifier:
             return False
         if not self._have:
             return self._start(pose, forces)
+        lengths = leg_state(self._geometry, pose).lengths
+        if not np.all(lengths > 0.0):
+            self._have = False
+            return False
         # critically damped second-order filter: x'' = w^2 (u - x) - 2 w x' (semi-implicit)
         w = self._w
         h = min(dt, 0.1)
@@ -341,6 +371,7 @@ class LoadIdentifier:
         self._p += h * self._pv
         self._fv += h * (w * w * (forces - self._f) - 2.0 * w * self._fv)
         self._f += h * self._fv
+        self._legs(lengths, h)
         self._cycle += 1
         self._elapsed += h
         phase = self._cycle % self._decimation
@@ -365,6 +396,49 @@ class LoadIdentifier:
         if self.estimate.samples % SOLVE_EVERY == 0:
             self._pending = True
         return False
+
+    def _legs(self, lengths: Array, h: float) -> None:
+        """The legs' rate (difference through a first-order low-pass at LEG_RATE_HZ), the
+        friction's smooth sign of it through the pose filter, and the excitation window's
+        sums (numpy reference of the kernel's part)."""
+        k, f, w = _kernels, self._filt, self._w
+        if f[k.F_PRIMED] == 0.0:
+            f[k.F_RATE : k.F_WEIGHT + 1] = 0.0
+            f[k.F_LENGTH : k.F_LENGTH + 6] = lengths
+            f[k.F_REF : k.F_REF + 6] = lengths
+            f[k.F_PRIMED] = 1.0
+        wh = 2.0 * math.pi * LEG_RATE_HZ * h
+        decay = math.exp(-h / EXCITATION_TIME)
+        f[k.F_WEIGHT] = decay * f[k.F_WEIGHT] + 1.0
+        rate = f[k.F_RATE : k.F_RATE + 6]
+        rate += wh / (1.0 + wh) * ((lengths - f[k.F_LENGTH : k.F_LENGTH + 6]) / h - rate)
+        f[k.F_LENGTH : k.F_LENGTH + 6] = lengths
+        sign, sign_rate = f[k.F_SIGN : k.F_SIGN + 6], f[k.F_SIGN_RATE : k.F_SIGN_RATE + 6]
+        sign_rate += h * (w * w * (np.tanh(rate / FRICTION_VELOCITY) - sign) - 2.0 * w * sign_rate)
+        sign += h * sign_rate
+        d = lengths - f[k.F_REF : k.F_REF + 6]
+        for start, value in ((k.F_SPEED2, rate * rate), (k.F_STROKE1, d), (k.F_STROKE2, d * d)):
+            f[start : start + 6] *= decay
+            f[start : start + 6] += value
+
+    def excitation(self) -> tuple[Array, Array]:
+        """Each leg's speed RMS (m/s) and stroke RMS (m) over the excitation window."""
+        k, f = _kernels, self._filt
+        weight = max(float(f[k.F_WEIGHT]), 1.0)
+        speed = np.sqrt(f[k.F_SPEED2 : k.F_SPEED2 + 6] / weight)
+        mean = f[k.F_STROKE1 : k.F_STROKE1 + 6] / weight
+        stroke = np.sqrt(np.maximum(f[k.F_STROKE2 : k.F_STROKE2 + 6] / weight - mean * mean, 0.0))
+        return speed, stroke
+
+    def _supported(self) -> Array:
+        """1 for each leg whose motion supports a friction estimate (kernel's comparison)."""
+        k, f = _kernels, self._filt
+        weight = f[k.F_WEIGHT]
+        mean = f[k.F_STROKE1 : k.F_STROKE1 + 6] / weight
+        stroke2 = f[k.F_STROKE2 : k.F_STROKE2 + 6] / weight - mean * mean
+        speed2 = f[k.F_SPEED2 : k.F_SPEED2 + 6] / weight
+        ok = (speed2 >= FRICTION_SPEED_MIN**2) & (stroke2 >= FRICTION_STROKE_MIN**2)
+        return ok.astype(np.float64)
 
     def _sample(self) -> Array | None:
         """The regressor into ``_phi`` and the measured side; None if J is singular."""
@@ -394,7 +468,10 @@ class LoadIdentifier:
         wx = _skew(omega)
         phi[:3, 1:4] = (_skew(alpha) + wx @ wx) @ R
         phi[3:, 1:4] = -_skew(lin) @ R
-        phi[:, 4] = J.T @ np.tanh(l_dot / FRICTION_VELOCITY)
+        sign = self._filt[_kernels.F_SIGN : _kernels.F_SIGN + 6]
+        supported = self._supported()
+        phi[:, 4] = J.T @ (sign * supported)
+        phi[:, 5] = J.T @ (sign * (1.0 - supported))
         phi[3:] /= self._radius
         y[3:] /= self._radius
         if not np.all(np.isfinite(phi)) or not np.all(np.isfinite(y)):
@@ -444,12 +521,14 @@ class LoadIdentifier:
         est.residual = residual
         configured = self._body.mass
         com_std = max(est.com_std[0], est.com_std[1])
+        friction_ok = est.friction_std <= FRICTION_STD_LIMIT
         code, value = 0, math.nan
         if self._elapsed < MIN_TIME:
             code = 1
         elif not (residual <= RESIDUAL_LIMIT):
             code, value = 3, residual
-        elif not (est.friction_std <= FRICTION_STD_LIMIT):
+        elif not friction_ok and est.friction_status == "none":
+            # nothing to hold: the load cannot be told from friction
             code, value = 4, est.friction_std
         elif not (est.mass_std <= MASS_STD_LIMIT * abs(safe_mass)):
             code, value = 5, est.mass_std
@@ -459,18 +538,44 @@ class LoadIdentifier:
             math.sqrt(est.com[0] ** 2 + est.com[1] ** 2 + est.com[2] ** 2) <= 0.3
         ):
             code = 7
-        self._verdict(code, value)
+        self._verdict(code, value, friction_ok)
 
-    def _verdict(self, code: int, value: float) -> None:
+    def _friction_reason(self) -> str:
+        """Why this solution's friction is not accepted: its uncertainty, and the legs whose
+        motion over the excitation window is below what supports friction."""
+        est = self.estimate
+        words = f"friction ±{est.friction_std:.0f} N > ±{FRICTION_STD_LIMIT:.0f} N"
+        speed, stroke = self.excitation()
+        low = [
+            i for i in range(6)
+            if not (speed[i] >= FRICTION_SPEED_MIN and stroke[i] >= FRICTION_STROKE_MIN)
+        ]  # fmt: skip
+        if low:
+            slow = min(low, key=lambda i: float(speed[i]))
+            words += (
+                f"; legs {', '.join(str(i + 1) for i in low)} below "
+                f"{1e3 * FRICTION_SPEED_MIN:.0f} mm/s or {1e3 * FRICTION_STROKE_MIN:.0f} mm RMS "
+                f"over {EXCITATION_TIME:g} s (leg {slow + 1}: {1e3 * speed[slow]:.1f} mm/s, "
+                f"{1e3 * stroke[slow]:.1f} mm)"
+            )
+        return words
+
+    def _verdict(self, code: int, value: float, friction_ok: bool = False) -> None:
         est = self.estimate
         est.reason_code, est.reason_value = code, value
+        if not friction_ok and code not in (1, 2):
+            est.friction_reason = self._friction_reason()
+            if est.friction_status == "estimated":
+                est.friction_status = "held"
         if code == 0:
             if est.status != "accepted" and math.isnan(est.accepted_at):
                 est.accepted_at = self._elapsed
             est.status, est.reason = "accepted", ""
             est.accepted_mass = est.mass
             est.accepted_com[:] = est.com
-            est.accepted_friction = max(est.friction, 0.0)
+            if friction_ok:
+                est.accepted_friction = max(est.friction, 0.0)
+                est.friction_status, est.friction_reason = "estimated", ""
             return
         est.status = "collecting" if code == 1 else "rejected"
         est.reason = reason_text(code, value, est.mass, est.com)

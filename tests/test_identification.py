@@ -177,14 +177,15 @@ def test_kernels_agree_with_the_numpy_reference(plain: bool) -> None:
 
 
 def test_solve_kernel_inverts_like_numpy() -> None:
-    """A random symmetric positive definite 5x5 system: the solve kernel's covariance,
+    """A random symmetric positive definite N_THETA x N_THETA system: the solve kernel's covariance,
     estimate and residual sum of squares against numpy's; a singular one returns -1."""
+    n = _kernels.N_THETA
     rng = np.random.default_rng(3)
-    m = rng.normal(size=(40, 5))
-    info, b = m.T @ m, rng.normal(size=5)
+    m = rng.normal(size=(40, n))
+    info, b = m.T @ m, rng.normal(size=n)
     sums = np.array([50.0, 40.0])
-    prior, mean = rng.uniform(0.1, 1.0, 5), rng.normal(size=5)
-    theta, cov0, work = np.zeros(5), np.zeros((5, 5)), np.zeros(_kernels.WORK_SIZE)
+    prior, mean = rng.uniform(0.1, 1.0, n), rng.normal(size=n)
+    theta, cov0, work = np.zeros(n), np.zeros((n, n)), np.zeros(_kernels.WORK_SIZE)
     solve = _kernels.load_solve_kernel()
     rss = solve(info, b, sums, prior, mean, 2.0, theta, cov0, work)
     expected_cov = np.linalg.inv(info / 4.0 + np.diag(prior))
@@ -194,7 +195,7 @@ def test_solve_kernel_inverts_like_numpy() -> None:
     assert rss == pytest.approx(
         50.0 - 2 * expected_theta @ b + expected_theta @ info @ expected_theta, rel=1e-10
     )
-    assert solve(np.zeros((5, 5)), b, sums, np.zeros(5), mean, 2.0, theta, cov0, work) == -1.0
+    assert solve(np.zeros((n, n)), b, sums, np.zeros(n), mean, 2.0, theta, cov0, work) == -1.0
 
 
 def test_nan_force_never_gives_an_estimate() -> None:
