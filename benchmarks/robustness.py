@@ -14,7 +14,8 @@ benchmarks/closed_loop.py) with the gain range and the lag at 1 and 3 Hz; the RM
 thesis's 0.15 m 1 Hz sine after 1 s; its peak hydraulic leg force (the plant's Pc A - Ps a,
 eq. 3.63) beside that plant's own inverse-dynamics peak for the same motion (eq. 4.78 with the
 moving masses, its B l̇ and its friction).
-Controllers, same run: ``baseline`` (default config: nothing identified or adapted) and
+Controllers, same run: ``baseline`` (default config with BASELINE: nothing identified or
+adapted, no observer) and
 ``robust`` (identified load and friction fed forward, and the robustness terms; see
 ROBUST below), which first learns the load from 5 s of the tour demo's motion. Then the
 identification's accuracy and time on 175 / 250 / 350 kg (centred, and 0.1 m forward) in
@@ -82,6 +83,14 @@ FACTORS: list[list[str]] = [
     ["supply 1700 psi", "supply 2300 psi"],
     ["", "friction 300 N"],
 ]
+#: the baseline controller's switches: the default config without the new parts (the
+#: identification is on by default since the compiled kernels)
+BASELINE: dict[str, Any] = {
+    "identification": False,
+    "identified_load": False,
+    "friction_feedforward": False,
+    "flow_observer": False,
+}
 #: the robust controller's switches (control:)
 ROBUST: dict[str, Any] = {
     "identification": True,
@@ -124,7 +133,7 @@ def plant_config(changes: list[str]) -> Config:
 def controller_config(variant: str, trajectory: bool = False) -> Config:
     """``baseline`` or ``robust``, raw setpoints unless ``trajectory``."""
     base = load_config(None)
-    fields: dict[str, Any] = dict(ROBUST) if variant == "robust" else {}
+    fields: dict[str, Any] = dict(ROBUST) if variant == "robust" else dict(BASELINE)
     if not trajectory:
         return raw_setpoints(base, **fields)
     return dataclasses.replace(base, control=dataclasses.replace(base.control, **fields))
@@ -440,7 +449,15 @@ def main() -> int:
             for variant in ("baseline", "robust"):
                 learned_load = lrn if variant == "robust" else None
                 jobs.append((label, variant, changes, learned_load, freqs, args.hold_load))
-        results = list(pool.map(measure, jobs))
+        results = []
+        partial = out / "partial.md"
+        partial.write_text("")
+        for r in pool.map(measure, jobs):  # in order: each plant's two rows together
+            results.append(r)
+            row = f"{_fmt_row(r)}  <!-- {time.perf_counter() - started:.0f} s -->"
+            print(row, flush=True)
+            with partial.open("a") as f:
+                f.write(row + "\n")
         ident = (
             []
             if args.no_identification

@@ -28,6 +28,7 @@ from motiond.identification import (
     MANEUVER_DURATION,
     LoadEstimate,
     LoadIdentifier,
+    friction_text,
     maneuver,
 )
 from motiond.kinematics import _setpoint
@@ -137,6 +138,10 @@ class ControllerState:
     identified_inertia_std: Array = field(default_factory=lambda: np.full(3, math.nan))
     applied_inertia: Array = field(default_factory=lambda: np.zeros(3))  # about the CoM
     identification_maneuver: bool = False  # the identify maneuver is running
+    # motiond.identification.FRICTION_STATUSES, and the legs' excitation behind it
+    identification_friction_status: str = "none"
+    identification_leg_speed: Array = field(default_factory=lambda: np.full(6, math.nan))  # m/s
+    identification_leg_stroke: Array = field(default_factory=lambda: np.full(6, math.nan))  # m
 
 
 @dataclass(slots=True)
@@ -855,6 +860,9 @@ class Controller:
         st.identified_com_std[:] = est.com_std
         st.identified_friction = est.friction
         st.identified_friction_std = est.friction_std
+        st.identification_friction_status = est.friction_status
+        st.identification_leg_speed[:] = est.leg_speed
+        st.identification_leg_stroke[:] = est.leg_stroke
         st.identification_residual = est.residual
         # the inertia is the configured shape scaled with the mass (docs/control.md)
         ratio = est.mass / self.body.mass
@@ -895,6 +903,14 @@ class Controller:
             "inertia": st.identified_inertia.tolist(),
             "inertia_std": st.identified_inertia_std.tolist(),
             "residual": st.identification_residual,
+            "friction": st.identified_friction,
+            "friction_std": st.identified_friction_std,
+            "friction_status": friction_text(
+                st.identification_friction_status,
+                st.identified_friction_std,
+                st.identification_leg_speed,
+                st.identification_leg_stroke,
+            ),
             "applied_mass": st.applied_mass,
             "applied_com": st.applied_com.tolist(),
         }

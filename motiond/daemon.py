@@ -232,6 +232,9 @@ class Daemon:
                 applied_com=st.applied_com.copy(),
                 applied_inertia=st.applied_inertia.copy(),
                 maneuver=st.identification_maneuver,
+                friction_status=st.identification_friction_status,
+                leg_speed=st.identification_leg_speed.copy(),
+                leg_stroke=st.identification_leg_stroke.copy(),
             ),
         )
 

@@ -120,6 +120,34 @@ def reason_text(code: int, value: float, mass: float, com: Array) -> str:
     return REASONS[code] if 0 <= code < len(REASONS) else "unknown"
 
 
+#: what ``LoadEstimate.friction_status`` can be
+FRICTION_STATUSES = ("none", "estimated", "held")
+
+
+def friction_text(status: str, friction_std: float, speed: Array, stroke: Array) -> str:
+    """``status`` (FRICTION_STATUSES) with why this solution's friction is not accepted (not
+    for ``estimated``): its one-sigma ``friction_std`` (N) against FRICTION_STD_LIMIT and the
+    legs whose speed RMS (``speed``, m/s) or stroke RMS (``stroke``, m) over the excitation
+    window is below what supports friction (NaN speeds: no solution yet)."""
+    if status == "estimated" or not (friction_std > FRICTION_STD_LIMIT):
+        return status
+    words = f"{status}: friction ±{friction_std:.0f} N > ±{FRICTION_STD_LIMIT:.0f} N"
+    low = [
+        i for i in range(6)
+        if not (speed[i] >= FRICTION_SPEED_MIN and stroke[i] >= FRICTION_STROKE_MIN)
+        and math.isfinite(speed[i]) and math.isfinite(stroke[i])
+    ]  # fmt: skip
+    if low:
+        slow = min(low, key=lambda i: float(speed[i]))
+        words += (
+            f"; legs {', '.join(str(i + 1) for i in low)} below "
+            f"{1e3 * FRICTION_SPEED_MIN:.0f} mm/s or {1e3 * FRICTION_STROKE_MIN:.0f} mm RMS "
+            f"over {EXCITATION_TIME:g} s (leg {slow + 1}: {1e3 * speed[slow]:.1f} mm/s, "
+            f"{1e3 * stroke[slow]:.1f} mm)"
+        )
+    return words
+
+
 def _skew(v: Array) -> Array:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
@@ -149,18 +177,19 @@ class LoadEstimate:
     accepted_com: Array = field(default_factory=lambda: np.zeros(3))
     accepted_friction: float = 0.0
     accepted_at: float = math.nan  # s of samples when first accepted
-    #: ``none`` (no friction estimate accepted yet), ``estimated`` (the last verdict accepted
-    #: this solution's friction), ``held`` (the data do not support a new one: the last
-    #: accepted friction stays); ``friction_reason`` says why when not ``estimated``
+    #: one of FRICTION_STATUSES: ``none`` (no friction estimate accepted yet), ``estimated``
+    #: (the accepted friction is from data that support it), ``held`` (the recent data do not
+    #: support a new one: the last accepted friction stays)
     friction_status: str = "none"
-    friction_reason: str = ""
+    #: each leg's speed RMS (m/s) and stroke RMS (m) over the excitation window, at the solve
+    leg_speed: Array = field(default_factory=lambda: np.full(6, math.nan))
+    leg_stroke: Array = field(default_factory=lambda: np.full(6, math.nan))
 
     @property
     def friction_text(self) -> str:
-        """``friction_status``, with ``: <reason>`` when there is one."""
-        if self.friction_reason:
-            return f"{self.friction_status}: {self.friction_reason}"
-        return self.friction_status
+        """``friction_status``, with ``: <why>`` unless ``estimated``."""
+        return friction_text(self.friction_status, self.friction_std, self.leg_speed,
+                             self.leg_stroke)  # fmt: skip
 
 
 class LoadIdentifier:
@@ -438,7 +467,7 @@ class LoadIdentifier:
         stroke2 = f[k.F_STROKE2 : k.F_STROKE2 + 6] / weight - mean * mean
         speed2 = f[k.F_SPEED2 : k.F_SPEED2 + 6] / weight
         ok = (speed2 >= FRICTION_SPEED_MIN**2) & (stroke2 >= FRICTION_STROKE_MIN**2)
-        return ok.astype(np.float64)
+        return np.asarray(ok, dtype=np.float64)
 
     def _sample(self) -> Array | None:
         """The regressor into ``_phi`` and the measured side; None if J is singular."""
@@ -519,6 +548,7 @@ class LoadIdentifier:
             est.com_std[k] = std[1 + k] / safe_mass
         est.friction, est.friction_std = float(theta[4]), std[4]
         est.residual = residual
+        est.leg_speed[:], est.leg_stroke[:] = self.excitation()
         configured = self._body.mass
         com_std = max(est.com_std[0], est.com_std[1])
         friction_ok = est.friction_std <= FRICTION_STD_LIMIT
@@ -540,33 +570,11 @@ class LoadIdentifier:
             code = 7
         self._verdict(code, value, friction_ok)
 
-    def _friction_reason(self) -> str:
-        """Why this solution's friction is not accepted: its uncertainty, and the legs whose
-        motion over the excitation window is below what supports friction."""
-        est = self.estimate
-        words = f"friction ±{est.friction_std:.0f} N > ±{FRICTION_STD_LIMIT:.0f} N"
-        speed, stroke = self.excitation()
-        low = [
-            i for i in range(6)
-            if not (speed[i] >= FRICTION_SPEED_MIN and stroke[i] >= FRICTION_STROKE_MIN)
-        ]  # fmt: skip
-        if low:
-            slow = min(low, key=lambda i: float(speed[i]))
-            words += (
-                f"; legs {', '.join(str(i + 1) for i in low)} below "
-                f"{1e3 * FRICTION_SPEED_MIN:.0f} mm/s or {1e3 * FRICTION_STROKE_MIN:.0f} mm RMS "
-                f"over {EXCITATION_TIME:g} s (leg {slow + 1}: {1e3 * speed[slow]:.1f} mm/s, "
-                f"{1e3 * stroke[slow]:.1f} mm)"
-            )
-        return words
-
     def _verdict(self, code: int, value: float, friction_ok: bool = False) -> None:
         est = self.estimate
         est.reason_code, est.reason_value = code, value
-        if not friction_ok and code not in (1, 2):
-            est.friction_reason = self._friction_reason()
-            if est.friction_status == "estimated":
-                est.friction_status = "held"
+        if not friction_ok and code not in (1, 2) and est.friction_status == "estimated":
+            est.friction_status = "held"
         if code == 0:
             if est.status != "accepted" and math.isnan(est.accepted_at):
                 est.accepted_at = self._elapsed
@@ -575,7 +583,7 @@ class LoadIdentifier:
             est.accepted_com[:] = est.com
             if friction_ok:
                 est.accepted_friction = max(est.friction, 0.0)
-                est.friction_status, est.friction_reason = "estimated", ""
+                est.friction_status = "estimated"
             return
         est.status = "collecting" if code == 1 else "rejected"
         est.reason = reason_text(code, value, est.mass, est.com)

@@ -38,7 +38,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motiond import __version__
-from motiond.edge.protocol import Event, to_json
+from motiond.edge.protocol import (
+    LOAD_SIZE,
+    Event,
+    load_to_dict,
+    pack_load_values,
+    to_json,
+    unpack_load,
+)
 from safety.modes import Mode
 from safety.rules import TRIP_NAMES
 
@@ -110,6 +117,9 @@ FIELDS: tuple[Field, ...] = (
     Field("overran", "bool", "the cycle started late (overran its period)"),
 )
 FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in FIELDS)
+#: the state object's load identification (docs/zenoh.md), one more member of every message
+#: after FIELDS; in the ring as the LOAD_SIZE floats of motiond.edge.protocol.pack_load_values
+IDENTIFICATION = "identification"
 VECTOR_FIELDS: tuple[str, ...] = tuple(f.name for f in FIELDS if f.kind == "vector")
 _NON_FINITE = " Non-finite values (a fault) are written as null: JSON has no NaN."
 
@@ -136,6 +146,33 @@ def _schema_of(f: Field) -> dict[str, Any]:
     return {"type": "string", "description": f.description}
 
 
+def identification_schema() -> dict[str, Any]:
+    """The JSON schema of the state object's ``identification`` member (docs/zenoh.md)."""
+    number = {"type": "number", "description": _NON_FINITE.strip()}
+    three = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
+    six = {"type": "array", "items": {"type": "number"}, "minItems": 6, "maxItems": 6}
+    scalars = ("mass", "mass_std", "applied_mass", "friction", "friction_std", "residual")
+    arrays = ("com", "com_std", "inertia", "inertia_std", "applied_com", "applied_inertia")
+    load: dict[str, Any] = {name: number for name in scalars}
+    load.update({name: three for name in arrays})
+    load["status"] = {
+        "type": "string",
+        "description": "nominal, estimating, applied, accepted or rejected: <reason>",
+    }
+    load["maneuver"] = {"type": "boolean", "description": "the identify maneuver is running"}
+    load["friction_status"] = {
+        "type": "string",
+        "description": "none, estimated, or held: <why> (the last accepted friction stays)",
+    }
+    load["leg_speed_rms"] = {**six, "description": f"m/s over the excitation window, {_ARR}"}
+    load["leg_stroke_rms"] = {**six, "description": f"m over the excitation window, {_ARR}"}
+    return {
+        "type": "object",
+        "properties": load,
+        "description": "the load identification (kg, m, kg m², N; docs/zenoh.md)",
+    }
+
+
 def state_schema() -> dict[str, Any]:
     """The JSON schema of a ``/motiond/state`` message (single types only: Foxglove's
     JSON-schema reader takes no type unions, so a null stands for a non-finite number)."""
@@ -143,8 +180,11 @@ def state_schema() -> dict[str, Any]:
         "title": STATE_SCHEMA,
         "description": "One control cycle of motiond (SI units, angles in rad).",
         "type": "object",
-        "properties": {f.name: _schema_of(f) for f in FIELDS},
-        "required": list(FIELD_NAMES),
+        "properties": {
+            **{f.name: _schema_of(f) for f in FIELDS},
+            IDENTIFICATION: identification_schema(),
+        },
+        "required": [*FIELD_NAMES, IDENTIFICATION],
     }
 
 
@@ -213,6 +253,7 @@ _COLUMN_TYPES: dict[str, tuple[Any, tuple[int, ...]]] = {
     "fk_residual": (np.float64, ()),
     "condition": (np.float64, ()),
     "overran": (np.bool_, ()),
+    IDENTIFICATION: (np.float64, (LOAD_SIZE,)),
 }
 
 
@@ -250,6 +291,7 @@ class StateRing:
         "fk_residual",
         "fluid_temperature_c",
         "force_setpoints",
+        "identification",
         "isolation",
         "length_setpoints",
         "lengths",
@@ -292,6 +334,7 @@ class StateRing:
     fk_residual: NDArray[np.float64]
     condition: NDArray[np.float64]
     overran: NDArray[np.bool_]
+    identification: NDArray[np.float64]
 
     def __init__(self, capacity: int, *, shared: bool = False, name: str | None = None) -> None:
         if capacity < 1:
@@ -387,6 +430,18 @@ class StateRing:
         self.fk_residual[i] = st.fk_residual
         self.condition[i] = st.condition
         self.overran[i] = overran
+        pack_load_values(
+            self.identification[i],
+            st.identification_status,
+            (st.identification_reason_code, st.identification_reason_value,
+             st.identification_maneuver, st.identified_mass, st.identified_mass_std,
+             st.identified_friction, st.identified_friction_std, st.identification_residual,
+             st.applied_mass),
+            st.identification_friction_status,
+            (st.identified_com, st.identified_com_std, st.identified_inertia,
+             st.identified_inertia_std, st.applied_com, st.applied_inertia,
+             st.identification_leg_speed, st.identification_leg_stroke),
+        )  # fmt: skip
         self.count += 1  # last: a reader trusts the rows below count
         self._header[0] = self.count
 
@@ -414,7 +469,7 @@ class StateRing:
         return Rows(columns, first + lost, lost)
 
 
-_RING_COLUMNS: tuple[str, ...] = FIELD_NAMES
+_RING_COLUMNS: tuple[str, ...] = (*FIELD_NAMES, IDENTIFICATION)
 
 
 def trip_names(mask: int) -> list[str]:
@@ -471,8 +526,14 @@ def state_messages(rows: Rows) -> Iterable[tuple[int, int, dict[str, Any]]]:
         else:
             lists[f.name] = _column(data)
     names = FIELD_NAMES
+    loads = cols[IDENTIFICATION]
+    last_key, last_load = b"", {}
     for i, stamp in enumerate(lists["stamp"]):
         message = {name: lists[name][i] for name in names}
+        key = loads[i].tobytes()  # the estimate changes every solve (50 ms), not every cycle
+        if key != last_key:
+            last_key, last_load = key, load_to_dict(unpack_load(loads[i]))
+        message[IDENTIFICATION] = last_load
         yield _nanoseconds(stamp if stamp is not None else 0.0), int(message["seq"]), message
 
 
@@ -1174,7 +1235,8 @@ def read_states(path: str | Path) -> list[dict[str, Any]]:
 
 
 def state_arrays(states: list[dict[str, Any]]) -> dict[str, NDArray[Any]]:
-    """Decoded state messages as columns (null -> NaN for numbers; names, mode: objects)."""
+    """Decoded state messages as columns (null -> NaN for numbers; names, mode and the
+    ``identification`` objects: objects)."""
     out: dict[str, NDArray[Any]] = {}
     for f in FIELDS:
         values: list[Any] = [s.get(f.name) for s in states]
@@ -1192,6 +1254,10 @@ def state_arrays(states: list[dict[str, Any]]) -> dict[str, NDArray[Any]]:
             for i, v in enumerate(values):
                 column[i] = v
             out[f.name] = column
+    loads = np.empty(len(states), dtype=object)
+    for i, s in enumerate(states):
+        loads[i] = s.get(IDENTIFICATION)
+    out[IDENTIFICATION] = loads
     return out
 
 
@@ -1222,22 +1288,7 @@ def published_state_schema() -> dict[str, Any]:
         },
         "description": "the loop's timing figures",
     }
-    number = {"type": "number", "description": _NON_FINITE.strip()}
-    three = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
-    scalars = ("mass", "mass_std", "applied_mass", "friction", "friction_std", "residual")
-    arrays = ("com", "com_std", "inertia", "inertia_std", "applied_com", "applied_inertia")
-    load: dict[str, Any] = {name: number for name in scalars}
-    load.update({name: three for name in arrays})
-    load["status"] = {
-        "type": "string",
-        "description": "nominal, estimating, applied, accepted or rejected: <reason>",
-    }
-    load["maneuver"] = {"type": "boolean", "description": "the identify maneuver is running"}
-    properties["identification"] = {
-        "type": "object",
-        "properties": load,
-        "description": "the load identification (kg, m, kg m², N; docs/zenoh.md)",
-    }
+    properties[IDENTIFICATION] = identification_schema()
     return {
         "title": PUBLISHED_STATE_SCHEMA,
         "description": "The daemon's published state object (SI units, angles in rad).",

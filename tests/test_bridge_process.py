@@ -15,8 +15,16 @@ from numpy.typing import NDArray
 
 from motiond.config import load_config
 from motiond.edge.client import Client
-from motiond.edge.process import LOAD_SIZE, BridgeProcess, _pack_load, _unpack_load
-from motiond.edge.protocol import Event, LoadSnapshot, StateSnapshot, load_to_dict
+from motiond.edge.process import BridgeProcess
+from motiond.edge.protocol import (
+    LOAD_SIZE,
+    Event,
+    LoadSnapshot,
+    StateSnapshot,
+    load_to_dict,
+    pack_load,
+    unpack_load,
+)
 from safety.shm import Seqlock
 
 pytestmark = pytest.mark.timeout(60)
@@ -167,25 +175,36 @@ def test_a_port_in_use_is_a_clear_error() -> None:
 
 def test_the_state_slot_carries_the_identification() -> None:
     """The identification part of a snapshot through the state slot's floats and back:
-    status, the reason's words, values, uncertainties and the maneuver flag unchanged."""
+    status, the reason's words, values, uncertainties, the maneuver flag and the friction's
+    status with the legs' excitation unchanged."""
     values = np.zeros(LOAD_SIZE)
     load = LoadSnapshot(
         status="rejected", reason_code=3, reason_value=412.0, mass=260.0, mass_std=2.0,
         com=np.array([0.05, -0.01, 0.2]), com_std=np.array([0.001, 0.002, 0.01]),
         inertia=np.array([30.0, 31.0, 40.0]), inertia_std=np.full(3, 0.2), friction=120.0,
-        friction_std=9.0, residual=412.0, applied_mass=250.0, applied_com=np.zeros(3),
-        applied_inertia=np.array([29.0, 30.0, 39.0]), maneuver=True,
+        friction_std=90.0, residual=412.0, applied_mass=250.0, applied_com=np.zeros(3),
+        applied_inertia=np.array([29.0, 30.0, 39.0]), maneuver=True, friction_status="held",
+        leg_speed=np.array([0.05, 0.04, 0.03, 0.0077, 0.03, 0.04]),
+        leg_stroke=np.array([0.01, 0.01, 0.01, 0.0004, 0.01, 0.01]),
     )  # fmt: skip
-    _pack_load(load, values)
-    back = _unpack_load(values)
+    pack_load(load, values)
+    back = unpack_load(values)
     assert back.status_text == load.status_text
     assert back.status_text.startswith("rejected: residual too large: 412 N RMS")
+    assert (
+        back.friction_text
+        == load.friction_text
+        == (
+            "held: friction ±90 N > ±60 N; legs 4 below 20 mm/s or 2 mm RMS over 1 s "
+            "(leg 4: 7.7 mm/s, 0.4 mm)"
+        )
+    )
     assert load_to_dict(back) == load_to_dict(load)
-    nominal = _unpack_load(_packed(LoadSnapshot()))
+    nominal = unpack_load(_packed(LoadSnapshot()))
     assert nominal.status_text == "nominal" and math.isnan(nominal.mass) and not nominal.maneuver
 
 
 def _packed(load: LoadSnapshot) -> NDArray[np.float64]:
     values = np.zeros(LOAD_SIZE)
-    _pack_load(load, values)
+    pack_load(load, values)
     return values

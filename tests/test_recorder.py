@@ -22,7 +22,8 @@ import yaml
 from motiond.config import load_config
 from motiond.controller import ControllerState
 from motiond.edge.client import Client
-from motiond.edge.protocol import STATE_FIELDS, Event
+from motiond.edge.protocol import STATE_FIELDS, Event, LoadSnapshot, load_to_dict
+from motiond.identification import FRICTION_STATUSES
 from motiond.lockstep import Lockstep
 from motiond.recorder import (
     EVENTS_TOPIC,
@@ -70,6 +71,25 @@ class FakeController:
         self.modes.mode = list(Mode)[k % len(Mode)]
         self.modes.latched = {"chicken_switch": None, "fk_failure": None} if k % 3 == 0 else {}
         self.active_trips = [SimpleNamespace(name="a_rule_added_later")] if k % 4 == 0 else []
+        st.identification_status = "rejected: excitation too low" if k % 2 else "applied"
+        st.identification_reason_code = 4 if k % 2 else 0
+        st.identification_reason_value = 3162.0 if k % 2 else math.nan
+        st.identified_mass = 250.0 + k
+        st.identified_mass_std = 0.5
+        st.identified_com[:] = [0.1, -0.01, 0.001 * k]
+        st.identified_com_std[:] = 0.002
+        st.identified_inertia[:] = [30.0, 31.0, 40.0 + k]
+        st.identified_inertia_std[:] = 0.1
+        st.identified_friction = 300.0 - k
+        st.identified_friction_std = 3162.0 if k % 2 else 5.0
+        st.identification_residual = 40.0
+        st.applied_mass = 350.0
+        st.applied_com[:] = [0.1, 0.0, 0.0]
+        st.applied_inertia[:] = [31.0, 32.0, 41.0]
+        st.identification_maneuver = k % 5 == 0
+        st.identification_friction_status = FRICTION_STATUSES[k % 3]
+        st.identification_leg_speed[:] = 0.001 * k + 0.01 * base
+        st.identification_leg_stroke[:] = 0.0001 * k + 0.001 * base
 
 
 def expected_row(k: int) -> dict[str, Any]:
@@ -93,6 +113,29 @@ def expected_row(k: int) -> dict[str, Any]:
         fk_residual=None if math.isinf(st.fk_residual) else st.fk_residual,
         condition=st.condition,
         overran=k % 13 == 0,
+    )
+    row["identification"] = load_to_dict(
+        LoadSnapshot(
+            status=st.identification_status.partition(":")[0],
+            reason_code=st.identification_reason_code,
+            reason_value=st.identification_reason_value,
+            mass=st.identified_mass,
+            mass_std=st.identified_mass_std,
+            com=st.identified_com,
+            com_std=st.identified_com_std,
+            inertia=st.identified_inertia,
+            inertia_std=st.identified_inertia_std,
+            friction=st.identified_friction,
+            friction_std=st.identified_friction_std,
+            residual=st.identification_residual,
+            applied_mass=st.applied_mass,
+            applied_com=st.applied_com,
+            applied_inertia=st.applied_inertia,
+            maneuver=st.identification_maneuver,
+            friction_status=st.identification_friction_status,
+            leg_speed=st.identification_leg_speed,
+            leg_stroke=st.identification_leg_stroke,
+        )
     )
     return row
 
@@ -243,7 +286,7 @@ def test_mcap_decodes_with_every_field_and_the_captured_values(tmp_path: Path) -
     states = read_states(path)
     assert len(states) == 30
     for k, s in enumerate(states):
-        assert list(s) == list(FIELD_NAMES)
+        assert list(s) == [*FIELD_NAMES, "identification"]
         assert s == expected_row(k)
     arrays = state_arrays(states)
     assert math.isnan(arrays["pressure_diff"][3, 2])
@@ -303,11 +346,15 @@ def test_json_schemas_validate_the_messages_and_suit_foxglove(tmp_path: Path) ->
             validators[STATE_TOPIC].validate({**good, name: bad})
     with pytest.raises(jsonschema.ValidationError):
         validators[STATE_TOPIC].validate({k: v for k, v in good.items() if k != "trips"})
+    with pytest.raises(jsonschema.ValidationError):
+        validators[STATE_TOPIC].validate(
+            {**good, "identification": {**good["identification"], "mass": "heavy"}}
+        )
     schema = state_schema()
-    assert set(schema["required"]) == {f.name for f in FIELDS}
-    # every field of the state object but the loop's figures and the identification (its
-    # verdicts are in the recording as identification events)
-    assert set(STATE_FIELDS) - {"loop", "identification"} <= set(FIELD_NAMES)
+    assert set(schema["required"]) == {f.name for f in FIELDS} | {"identification"}
+    # every field of the state object but the loop's figures
+    assert set(STATE_FIELDS) - {"loop"} <= set(schema["properties"])
+    assert set(schema["properties"]["identification"]["properties"]) == set(good["identification"])
     assert all(schema["properties"][f.name]["description"] for f in FIELDS)
     for s in (schema, event_schema(), log_schema()):
         _foxglove_readable(s)
@@ -498,7 +545,7 @@ def test_daemon_srv_record_returns_the_path_of_a_valid_file(tmp_path: Path) -> N
         wait_for(path.exists, 30.0, f"{path} to be written")
         states = read_states(path)
         assert 1 <= len(states) <= 500 and len(states) == reply["cycles"]
-        assert all(list(s) == list(FIELD_NAMES) for s in states)
+        assert all(list(s) == [*FIELD_NAMES, "identification"] for s in states)
         assert states[-1]["mode"] == "safe" and states[-1]["isolation"] is False
         seqs = [s["seq"] for s in states]
         assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
@@ -568,3 +615,37 @@ def test_only_the_newest_recordings_are_kept(tmp_path: Path) -> None:
     assert len(list(tmp_path.glob("motiond-*.mcap"))) == 4
     with pytest.raises(ValueError, match="keep"):
         FlightRecorder(100.0, 0.2, tmp_path, keep=-1)
+
+
+def test_the_identification_is_recorded_every_cycle(tmp_path: Path) -> None:
+    """A recorder fed every cycle of a lockstep run (default config: identification on) for
+    engage and 3 s of the tour demo: each state carries the controller's identification as
+    published, the last one the controller's own status, estimate and friction status; a
+    state before any solution records its NaNs as null."""
+    from motiond.demos import DEMOS
+
+    tour = DEMOS["tour"][0]
+    ls = Lockstep(load_config(None))
+    rec = FlightRecorder(1000.0, 3.0, tmp_path)
+    c = FakeController()  # a fresh state: nothing estimated yet
+    rec.capture(0.0, 0.0, c, False)  # type: ignore[arg-type]
+    first = read_states(rec.request()["path"])[0]["identification"]
+    assert first["status"] == "nominal" and first["mass"] is None
+    assert first["friction_status"] == "none" and first["leg_speed_rms"] == [None] * 6
+    rec = FlightRecorder(1000.0, 3.0, tmp_path)
+    ls.recorder = rec
+    assert ls.engage(10.0)
+    ls.run(tour, 3.0, command_period=0.01)
+    states = read_states(rec.request()["path"])
+    st = ls.controller.state
+    last = states[-1]["identification"]
+    assert st.identification_status == "applied"
+    assert last["status"] == "applied"
+    assert last["mass"] == st.identified_mass and last["mass_std"] == st.identified_mass_std
+    assert last["com"] == st.identified_com.tolist()
+    assert last["friction"] == st.identified_friction
+    assert last["friction_status"] == st.identification_friction_status
+    assert last["leg_speed_rms"] == st.identification_leg_speed.tolist()
+    assert last["applied_mass"] == st.applied_mass
+    masses = {s["identification"]["mass"] for s in states}
+    assert len(masses) > 10  # a new solution every 50 ms, recorded as it came

@@ -31,7 +31,14 @@ from numpy.typing import NDArray
 
 from motiond.config import Config
 from motiond.edge.bridge import Bridge, BridgeError, CommandInbox, Request
-from motiond.edge.protocol import LOAD_STATUSES, Event, LoadSnapshot, PoseCommand, StateSnapshot
+from motiond.edge.protocol import (
+    LOAD_SIZE,
+    Event,
+    PoseCommand,
+    StateSnapshot,
+    pack_load,
+    unpack_load,
+)
 from safety.rules import TRIP_NAMES
 from safety.shm import Seqlock
 
@@ -45,11 +52,7 @@ POSE_SIZE = 17
 # state slot: t, stamp, seq, mode, isolation, fk_iterations, fk_residual, condition, supply,
 # temperature, trips (bit k: TRIP_NAMES[k]), 8 arrays of 6, loop 4, identification
 STATE_SCALARS = 11
-# identification: status (LOAD_STATUSES index), reason code, reason value, maneuver, mass,
-# mass_std, friction, friction_std, residual, applied_mass, then 6 arrays of 3 (com, com_std,
-# inertia, inertia_std, applied_com, applied_inertia)
-LOAD_SCALARS = 10
-LOAD_SIZE = LOAD_SCALARS + 6 * 3
+# identification: LOAD_SIZE floats (motiond.edge.protocol.pack_load)
 STATE_SIZE = STATE_SCALARS + 8 * 6 + len(LOOP_KEYS) + LOAD_SIZE
 STARTUP_TIMEOUT = 30.0
 #: s the child waits for a state or an event before it checks whether it should stop
@@ -238,7 +241,7 @@ class BridgeProcess:
         for key in LOOP_KEYS:
             v[i] = float(state.loop.get(key, 0.0))
             i += 1
-        _pack_load(state.identification, v[i : i + LOAD_SIZE])
+        pack_load(state.identification, v[i : i + LOAD_SIZE])
         self._state.write(v)
         self._ready.release()
 
@@ -336,59 +339,12 @@ class _ForwardingInbox(CommandInbox):
         self._clients_out.put((False, name))
 
 
-def _pack_load(load: LoadSnapshot, v: Array) -> None:
-    """The identification's part of the state slot (LOAD_SIZE floats)."""
-    v[0] = LOAD_STATUSES.index(load.status) if load.status in LOAD_STATUSES else 0
-    v[1] = load.reason_code
-    v[2] = load.reason_value
-    v[3] = 1.0 if load.maneuver else 0.0
-    v[4] = load.mass
-    v[5] = load.mass_std
-    v[6] = load.friction
-    v[7] = load.friction_std
-    v[8] = load.residual
-    v[9] = load.applied_mass
-    i = LOAD_SCALARS
-    for arr in (
-        load.com,
-        load.com_std,
-        load.inertia,
-        load.inertia_std,
-        load.applied_com,
-        load.applied_inertia,
-    ):
-        v[i : i + 3] = arr
-        i += 3
-
-
-def _unpack_load(v: Array) -> LoadSnapshot:
-    arrays = [v[LOAD_SCALARS + 3 * k : LOAD_SCALARS + 3 * (k + 1)].copy() for k in range(6)]
-    return LoadSnapshot(
-        status=LOAD_STATUSES[int(v[0])],
-        reason_code=int(v[1]),
-        reason_value=float(v[2]),
-        maneuver=bool(v[3] > 0.5),
-        mass=float(v[4]),
-        mass_std=float(v[5]),
-        friction=float(v[6]),
-        friction_std=float(v[7]),
-        residual=float(v[8]),
-        applied_mass=float(v[9]),
-        com=arrays[0],
-        com_std=arrays[1],
-        inertia=arrays[2],
-        inertia_std=arrays[3],
-        applied_com=arrays[4],
-        applied_inertia=arrays[5],
-    )
-
-
 def _snapshot(v: Array) -> StateSnapshot:
     arrays = [v[STATE_SCALARS + 6 * k : STATE_SCALARS + 6 * (k + 1)].copy() for k in range(8)]
     i = STATE_SCALARS + 48
     loop: dict[str, float | int] = {k: float(v[i + j]) for j, k in enumerate(LOOP_KEYS)}
     loop["overruns"] = int(loop["overruns"])
-    load = _unpack_load(v[i + len(LOOP_KEYS) : i + len(LOOP_KEYS) + LOAD_SIZE])
+    load = unpack_load(v[i + len(LOOP_KEYS) : i + len(LOOP_KEYS) + LOAD_SIZE])
     return StateSnapshot(
         t=float(v[0]),
         stamp=float(v[1]),

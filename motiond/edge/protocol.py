@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motiond.config.schema import EnvelopeConfig
-from motiond.identification import reason_text
+from motiond.identification import FRICTION_STATUSES, friction_text, reason_text
 
 Array = NDArray[np.float64]
 
@@ -437,7 +437,10 @@ class LoadSnapshot:
     centre of mass, platform axes: the configured shape scaled with the mass), ``friction``
     (N per actuator), each with its one-sigma ``_std``; ``residual`` (N RMS); ``applied_*``:
     what the feed-forward and the gain schedule use now; ``maneuver``: the identify maneuver
-    is running. NaN until the first solution.
+    is running; ``friction_status``: one of
+    :data:`motiond.identification.FRICTION_STATUSES`, with the legs' speed RMS (m/s) and stroke
+    RMS (m) over the excitation window behind it (``leg_speed``, ``leg_stroke``). NaN until
+    the first solution.
     """
 
     status: str = "nominal"
@@ -456,6 +459,9 @@ class LoadSnapshot:
     applied_com: Array = field(default_factory=_nan3)
     applied_inertia: Array = field(default_factory=_nan3)
     maneuver: bool = False
+    friction_status: str = "none"
+    leg_speed: Array = field(default_factory=lambda: np.full(6, math.nan))
+    leg_stroke: Array = field(default_factory=lambda: np.full(6, math.nan))
 
     @property
     def status_text(self) -> str:
@@ -463,6 +469,94 @@ class LoadSnapshot:
         if self.status != "rejected":
             return self.status
         return f"rejected: {reason_text(self.reason_code, self.reason_value, self.mass, self.com)}"
+
+    @property
+    def friction_text(self) -> str:
+        """``friction_status``, with why unless ``estimated``."""
+        return friction_text(self.friction_status, self.friction_std, self.leg_speed,
+                             self.leg_stroke)  # fmt: skip
+
+
+#: the identification as floats (the bridge process's state slot, the flight recorder's
+#: ring): status (LOAD_STATUSES index), reason code, reason value, maneuver, mass, mass_std,
+#: friction, friction_std, residual, applied_mass, friction status (FRICTION_STATUSES index),
+#: then com, com_std, inertia, inertia_std, applied_com, applied_inertia (3 each), leg speed
+#: and leg stroke RMS (6 each)
+LOAD_SCALARS = 11
+LOAD_SIZE = LOAD_SCALARS + 6 * 3 + 2 * 6
+
+
+def pack_load_values(
+    v: Array,
+    status: str,
+    scalars: tuple[float, float, bool, float, float, float, float, float, float],
+    friction_status: str,
+    arrays: tuple[Array, Array, Array, Array, Array, Array, Array, Array],
+) -> None:
+    """Write the LOAD_SIZE floats: ``status`` (a LOAD_STATUSES name, or ``rejected: ...``),
+    ``scalars`` (reason code, reason value, maneuver, mass, mass_std, friction, friction_std,
+    residual, applied_mass), ``friction_status`` and ``arrays`` in the layout's order.
+    Allocates nothing (the recorder packs every cycle)."""
+    code = 0
+    for k, name in enumerate(LOAD_STATUSES):
+        if status.startswith(name):
+            code = k
+    v[0] = code
+    v[1] = scalars[0]
+    v[2] = scalars[1]
+    v[3] = 1.0 if scalars[2] else 0.0
+    for k in range(3, 9):
+        v[1 + k] = scalars[k]
+    code = 0
+    for k, name in enumerate(FRICTION_STATUSES):
+        if friction_status == name:
+            code = k
+    v[10] = code
+    i = LOAD_SCALARS
+    for arr in arrays:
+        n = arr.shape[0]
+        v[i : i + n] = arr
+        i += n
+
+
+def pack_load(load: LoadSnapshot, v: Array) -> None:
+    """``load`` as the LOAD_SIZE floats of :func:`pack_load_values`."""
+    pack_load_values(
+        v,
+        load.status,
+        (load.reason_code, load.reason_value, load.maneuver, load.mass, load.mass_std,
+         load.friction, load.friction_std, load.residual, load.applied_mass),
+        load.friction_status,
+        (load.com, load.com_std, load.inertia, load.inertia_std, load.applied_com,
+         load.applied_inertia, load.leg_speed, load.leg_stroke),
+    )  # fmt: skip
+
+
+def unpack_load(v: Array) -> LoadSnapshot:
+    """The :class:`LoadSnapshot` of LOAD_SIZE floats written by :func:`pack_load_values`."""
+    arrays = [v[LOAD_SCALARS + 3 * k : LOAD_SCALARS + 3 * (k + 1)].copy() for k in range(6)]
+    legs = LOAD_SCALARS + 18
+    return LoadSnapshot(
+        status=LOAD_STATUSES[int(v[0])],
+        reason_code=int(v[1]),
+        reason_value=float(v[2]),
+        maneuver=bool(v[3] > 0.5),
+        mass=float(v[4]),
+        mass_std=float(v[5]),
+        friction=float(v[6]),
+        friction_std=float(v[7]),
+        residual=float(v[8]),
+        applied_mass=float(v[9]),
+        friction_status=FRICTION_STATUSES[int(v[10])],
+        com=arrays[0],
+        com_std=arrays[1],
+        inertia=arrays[2],
+        inertia_std=arrays[3],
+        applied_com=arrays[4],
+        applied_inertia=arrays[5],
+        leg_speed=v[legs : legs + 6].copy(),
+        leg_stroke=v[legs + 6 : legs + 12].copy(),
+    )
 
 
 def load_to_dict(load: LoadSnapshot) -> dict[str, Any]:
@@ -477,6 +571,9 @@ def load_to_dict(load: LoadSnapshot) -> dict[str, Any]:
         "inertia_std": load.inertia_std.tolist(),
         "friction": float(load.friction),
         "friction_std": float(load.friction_std),
+        "friction_status": load.friction_text,
+        "leg_speed_rms": load.leg_speed.tolist(),
+        "leg_stroke_rms": load.leg_stroke.tolist(),
         "residual": float(load.residual),
         "applied_mass": float(load.applied_mass),
         "applied_com": load.applied_com.tolist(),
