@@ -12,8 +12,15 @@ from numpy.typing import NDArray
 
 from motiond import _identification as _kernels
 from motiond.config import Config, load_config
-from motiond.demos import DEMOS
-from motiond.identification import MANEUVER_DURATION, RESIDUAL_LIMIT, LoadIdentifier, maneuver
+from motiond.demos import DEMOS, sine
+from motiond.identification import (
+    FRICTION_SPEED_MIN,
+    FRICTION_STROKE_MIN,
+    MANEUVER_DURATION,
+    RESIDUAL_LIMIT,
+    LoadIdentifier,
+    maneuver,
+)
 from motiond.kinematics.dynamics import inverse_dynamics
 from motiond.kinematics.rotation import euler_rate_matrix, euler_rate_matrix_dot
 from motiond.lockstep import Lockstep
@@ -65,6 +72,72 @@ def test_converges_within_5_percent_from_tour_motion(
     assert abs(st.identified_com[1]) < 0.02
     assert st.identified_friction == pytest.approx(friction, abs=30.0)
     assert 0.0 < st.identified_mass_std < 0.02 * mass
+
+
+def small_yaw(ls: Lockstep, duration: float) -> None:
+    """Stream a 0.25° yaw sine at 3 Hz (the robustness benchmark's smallest sweep; through
+    the trajectory generator ~0.2 mm of leg motion) every 10 ms for ``duration`` s."""
+    source = sine(5, math.radians(0.25), 3.0)
+    start, k = ls.t, 0
+    while ls.t < start + duration - 1e-12:
+        ls.step(source(ls.t - start) if k % 10 == 0 else None, record=False)
+        k += 1
+
+
+def test_friction_from_sub_millimetre_motion_is_not_accepted() -> None:
+    """4 s of a 0.25° yaw sine at 3 Hz on a 350 kg plant with 300 N of friction per leg,
+    nothing identified before: no friction is accepted (status none, nothing applied), the
+    estimate is rejected for the friction's excitation, and the reason names the legs'
+    speed and stroke, which are below the limits."""
+    ls = Lockstep(control(friction_feedforward=True), plant_config=plant_config(350.0, 0.0, 300.0))
+    assert ls.engage(10.0)
+    small_yaw(ls, 4.0)
+    st = ls.controller.state
+    est = ls.controller.identifier.estimate  # type: ignore[union-attr]
+    assert st.identification_friction_status == est.friction_status == "none"
+    assert est.accepted_friction == 0.0 and st.applied_friction == 0.0
+    assert st.identification == "rejected"
+    assert st.identification_reason.startswith("excitation too low: friction")
+    assert np.all(st.identification_leg_speed < FRICTION_SPEED_MIN)
+    assert np.all(st.identification_leg_stroke < FRICTION_STROKE_MIN)
+    assert np.all(st.identification_leg_stroke > 0.0001)  # it did move
+    assert "legs 1, 2, 3, 4, 5, 6 below 20 mm/s or 2 mm RMS" in est.friction_text
+
+
+def test_friction_from_the_tour_is_accepted_and_kept_through_small_motion() -> None:
+    """5 s of the tour demo on a 350 kg plant with 300 N of friction per leg: the friction is
+    estimated within 15 N of 300; then 4 s of the 0.25° 3 Hz yaw sine: the friction stays
+    within 3 N of the tour's (the small motion adds nothing to it) and the mass stays
+    accepted within 5 %. A second controller that starts with the tour's estimate but none
+    of its data (as after a restart of the estimator) holds the tour's friction exactly
+    through the same small motion, saying why, and accepts the mass."""
+    plant = plant_config(350.0, 0.0, 300.0)
+    ls = Lockstep(control(friction_feedforward=True), plant_config=plant)
+    assert ls.engage(10.0)
+    tour(ls, 5.0)
+    ident = ls.controller.identifier
+    assert ident is not None
+    assert ident.estimate.status == "accepted" and ident.estimate.friction_status == "estimated"
+    assert ident.estimate.accepted_friction == pytest.approx(300.0, abs=15.0)
+    toured = dataclasses.replace(ident.estimate)
+    small_yaw(ls, 4.0)
+    est = ident.estimate
+    assert est.status == "accepted", est.reason
+    assert est.accepted_friction == pytest.approx(toured.accepted_friction, abs=3.0)
+    assert est.accepted_mass == pytest.approx(350.0, rel=0.05)
+
+    fresh = Lockstep(control(friction_feedforward=True), plant_config=plant)
+    assert fresh.engage(10.0)
+    assert fresh.controller.identifier is not None
+    fresh.controller.identifier.estimate = toured
+    small_yaw(fresh, 4.0)
+    est = fresh.controller.identifier.estimate
+    assert est.friction_status == fresh.controller.state.identification_friction_status == "held"
+    assert est.accepted_friction == toured.accepted_friction
+    assert est.friction_text.startswith("held: friction ±")
+    assert "below 20 mm/s or 2 mm RMS" in est.friction_text
+    assert est.status == "accepted", est.reason
+    assert est.accepted_mass == pytest.approx(350.0, rel=0.05)
 
 
 def test_rejected_at_rest() -> None:
