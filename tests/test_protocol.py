@@ -43,6 +43,7 @@ SPEC_LOOP_FIELDS = {"rate_hz", "period_error_p99_s", "compute_p50_s", "overruns"
 IDENTIFICATION_FIELDS = {
     "status", "mass", "mass_std", "com", "com_std", "inertia", "inertia_std", "friction",
     "friction_std", "residual", "applied_mass", "applied_com", "applied_inertia", "maneuver",
+    "friction_status", "leg_speed_rms", "leg_stroke_rms",
 }  # fmt: skip
 
 
