@@ -8,14 +8,20 @@ the force each leg transmits to the platform is
     F = f - B l̇ - m_a (l̈ + g n_z) - f_c tanh(l̇ / v_c)          (eq. 4.85, the moving mass)
 
 and ``J^T F = D acc + E`` (eq. 4.78) gives six equations per sample in θ = [m, s_x, s_y,
-s_z, f_c] (docs/control.md, "Identification and robustness"):
+s_z, f_c, f_u] (docs/control.md, "Identification and robustness"):
 
-    [a + g e_z ,  ([α]x + [ω]x²) R ,  J^T tanh(l̇/v_c)]           force rows (N)
-    [0         , -[a + g e_z]x R   ,  ...             ] θ = J^T F_known - I_b α - ω × I_b ω
+    [a + g e_z ,  ([α]x + [ω]x²) R ,  J^T (σ e),  J^T (σ (1 - e))]     force rows (N)
+    [0         , -[a + g e_z]x R   ,  ...                         ] θ = J^T F_known - I_b α - ω × I_b ω
 
 (moment rows, divided by the platform radius to be in N like the force rows). The inertia is
 the configured one (about the centre of mass; it is not identifiable from normal motion: the
 tour's angular accelerations are ~0.01 rad/s²). f_c is one Coulomb friction for all six legs.
+σ_i is leg i's smooth sign tanh(l̇_i / v_c) of a fast leg rate (the length difference through
+a LEG_RATE_HZ low-pass) passed through the same filter as the forces (tanh of the filtered
+rate does not commute with the filter and biased f_c low at 1-3 Hz). e_i is 1 while leg i's
+speed RMS and stroke RMS over EXCITATION_TIME reach FRICTION_SPEED_MIN and
+FRICTION_STROKE_MIN: only those legs inform f_c; the others' friction goes to f_u, a nuisance
+parameter never reported, so that it biases neither the load nor f_c.
 
 Pose, twist and acceleration come from the measured pose (forward kinematics) through a
 second-order state-variable filter (``cutoff_hz``, critically damped), and the forces through
@@ -27,7 +33,9 @@ estimate is **accepted** only when the data support it, **rejected** with the re
 
 - excitation too low: a posterior standard deviation above its limit (mass, horizontal centre
   of mass, friction). At rest the legs do not move, friction cannot be told apart from the
-  load (a real seal sticks anywhere within ±f_c), and the friction's column is zero: rejected;
+  load (a real seal sticks anywhere within ±f_c), and the friction's column is zero: rejected.
+  The friction's limit rejects only while no friction has been accepted yet; after one, the
+  friction is **held** (``LoadEstimate.friction_status``) and the load can still be accepted;
 - residual too large: the RMS of the equations' residual above ``RESIDUAL_LIMIT`` N (a leg on
   a stop, a fault, a load the model does not describe);
 - implausible: a mass outside 0.3-3 x the configured one or a centre of mass beyond 0.3 m.

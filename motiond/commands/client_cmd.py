@@ -183,7 +183,9 @@ def _load_text(load: dict[str, Any]) -> str:
         f"load {load.get('status')}: mass {_number(load.get('mass'))} ± "
         f"{_number(load.get('mass_std'))} kg, CoM x y z {' '.join(cm(c) for c in com)} ± "
         f"{' '.join('-' if c is None else f'{100 * c:.1f}' for c in com_std)} cm, inertia "
-        f"{' '.join(_number(i) for i in inertia)} kg m2 (applied mass "
+        f"{' '.join(_number(i) for i in inertia)} kg m2, friction "
+        f"{_number(load.get('friction'))} ± {_number(load.get('friction_std'))} N "
+        f"[{load.get('friction_status', '-')}] (applied mass "
         f"{_number(load.get('applied_mass'))} kg)"
     )
 
