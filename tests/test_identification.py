@@ -21,6 +21,7 @@ from motiond.identification import (
     LoadIdentifier,
     maneuver,
 )
+from motiond.kinematics import jacobian
 from motiond.kinematics.dynamics import inverse_dynamics
 from motiond.kinematics.rotation import euler_rate_matrix, euler_rate_matrix_dot
 from motiond.lockstep import Lockstep
@@ -209,6 +210,33 @@ def _synthetic(
             forces[bad_force] = math.nan
         ident.update(pose, forces, 1e-3, True)
     return ident
+
+
+def test_friction_of_a_1_hz_sine_is_not_biased_by_the_filter() -> None:
+    """Exact inverse-dynamics forces (350 kg) plus 300 N of friction per leg, f_c tanh(l̇/v_c)
+    of the true leg rates, for 3 s of the thesis's 0.15 m 1 Hz sine in x: friction estimated
+    within 10 N of 300 (tanh of the filtered rate gave 263 N: the friction's sign has to pass
+    the forces' filter)."""
+    config = plant_config(350.0)
+    body, geometry = config.rigid_body(), config.geometry.geometry()
+    B = config.actuators.viscous_damping
+    ident = LoadIdentifier(geometry, load_config(None).rigid_body(), B, 1e-3)
+    w = 2 * math.pi
+    for k in range(3000):
+        t = k * 1e-3
+        pose = geometry.neutral.copy()
+        pose[0] += 0.15 * math.sin(w * t)
+        twist, acc = np.zeros(6), np.zeros(6)
+        twist[0] = 0.15 * w * math.cos(w * t)
+        acc[0] = -0.15 * w * w * math.sin(w * t)
+        forces = inverse_dynamics(body, geometry, pose, twist, acc, viscous_damping=B)
+        forces += 300.0 * np.tanh(jacobian(geometry, pose) @ twist / 0.005)
+        ident.update(pose, forces, 1e-3, True)
+    est = ident.estimate
+    assert est.status == "accepted", est.reason
+    assert est.friction_status == "estimated"
+    assert est.accepted_friction == pytest.approx(300.0, abs=10.0)
+    assert est.mass == pytest.approx(350.0, rel=0.01)
 
 
 def test_synthetic_exact_data_identify_the_load() -> None:
