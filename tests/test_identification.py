@@ -12,8 +12,16 @@ from numpy.typing import NDArray
 
 from motiond import _identification as _kernels
 from motiond.config import Config, load_config
-from motiond.demos import DEMOS
-from motiond.identification import MANEUVER_DURATION, RESIDUAL_LIMIT, LoadIdentifier, maneuver
+from motiond.demos import DEMOS, sine
+from motiond.identification import (
+    FRICTION_SPEED_MIN,
+    FRICTION_STROKE_MIN,
+    MANEUVER_DURATION,
+    RESIDUAL_LIMIT,
+    LoadIdentifier,
+    maneuver,
+)
+from motiond.kinematics import jacobian
 from motiond.kinematics.dynamics import inverse_dynamics
 from motiond.kinematics.rotation import euler_rate_matrix, euler_rate_matrix_dot
 from motiond.lockstep import Lockstep
@@ -65,6 +73,72 @@ def test_converges_within_5_percent_from_tour_motion(
     assert abs(st.identified_com[1]) < 0.02
     assert st.identified_friction == pytest.approx(friction, abs=30.0)
     assert 0.0 < st.identified_mass_std < 0.02 * mass
+
+
+def small_yaw(ls: Lockstep, duration: float) -> None:
+    """Stream a 0.25° yaw sine at 3 Hz (the robustness benchmark's smallest sweep; through
+    the trajectory generator ~0.2 mm of leg motion) every 10 ms for ``duration`` s."""
+    source = sine(5, math.radians(0.25), 3.0)
+    start, k = ls.t, 0
+    while ls.t < start + duration - 1e-12:
+        ls.step(source(ls.t - start) if k % 10 == 0 else None, record=False)
+        k += 1
+
+
+def test_friction_from_sub_millimetre_motion_is_not_accepted() -> None:
+    """4 s of a 0.25° yaw sine at 3 Hz on a 350 kg plant with 300 N of friction per leg,
+    nothing identified before: no friction is accepted (status none, nothing applied), the
+    estimate is rejected for the friction's excitation, and the reason names the legs'
+    speed and stroke, which are below the limits."""
+    ls = Lockstep(control(friction_feedforward=True), plant_config=plant_config(350.0, 0.0, 300.0))
+    assert ls.engage(10.0)
+    small_yaw(ls, 4.0)
+    st = ls.controller.state
+    est = ls.controller.identifier.estimate  # type: ignore[union-attr]
+    assert st.identification_friction_status == est.friction_status == "none"
+    assert est.accepted_friction == 0.0 and st.applied_friction == 0.0
+    assert st.identification == "rejected"
+    assert st.identification_reason.startswith("excitation too low: friction")
+    assert np.all(st.identification_leg_speed < FRICTION_SPEED_MIN)
+    assert np.all(st.identification_leg_stroke < FRICTION_STROKE_MIN)
+    assert np.all(st.identification_leg_stroke > 0.0001)  # it did move
+    assert "legs 1, 2, 3, 4, 5, 6 below 20 mm/s or 2 mm RMS" in est.friction_text
+
+
+def test_friction_from_the_tour_is_accepted_and_kept_through_small_motion() -> None:
+    """5 s of the tour demo on a 350 kg plant with 300 N of friction per leg: the friction is
+    estimated within 15 N of 300; then 4 s of the 0.25° 3 Hz yaw sine: the friction stays
+    within 3 N of the tour's (the small motion adds nothing to it) and the mass stays
+    accepted within 5 %. A second controller that starts with the tour's estimate but none
+    of its data (as after a restart of the estimator) holds the tour's friction exactly
+    through the same small motion, saying why, and accepts the mass."""
+    plant = plant_config(350.0, 0.0, 300.0)
+    ls = Lockstep(control(friction_feedforward=True), plant_config=plant)
+    assert ls.engage(10.0)
+    tour(ls, 5.0)
+    ident = ls.controller.identifier
+    assert ident is not None
+    assert ident.estimate.status == "accepted" and ident.estimate.friction_status == "estimated"
+    assert ident.estimate.accepted_friction == pytest.approx(300.0, abs=15.0)
+    toured = dataclasses.replace(ident.estimate)
+    small_yaw(ls, 4.0)
+    est = ident.estimate
+    assert est.status == "accepted", est.reason
+    assert est.accepted_friction == pytest.approx(toured.accepted_friction, abs=3.0)
+    assert est.accepted_mass == pytest.approx(350.0, rel=0.05)
+
+    fresh = Lockstep(control(friction_feedforward=True), plant_config=plant)
+    assert fresh.engage(10.0)
+    assert fresh.controller.identifier is not None
+    fresh.controller.identifier.estimate = toured
+    small_yaw(fresh, 4.0)
+    est = fresh.controller.identifier.estimate
+    assert est.friction_status == fresh.controller.state.identification_friction_status == "held"
+    assert est.accepted_friction == toured.accepted_friction
+    assert est.friction_text.startswith("held: friction ±")
+    assert "below 20 mm/s or 2 mm RMS" in est.friction_text
+    assert est.status == "accepted", est.reason
+    assert est.accepted_mass == pytest.approx(350.0, rel=0.05)
 
 
 def test_rejected_at_rest() -> None:
@@ -138,6 +212,33 @@ def _synthetic(
     return ident
 
 
+def test_friction_of_a_1_hz_sine_is_not_biased_by_the_filter() -> None:
+    """Exact inverse-dynamics forces (350 kg) plus 300 N of friction per leg, f_c tanh(l̇/v_c)
+    of the true leg rates, for 3 s of the thesis's 0.15 m 1 Hz sine in x: friction estimated
+    within 10 N of 300 (tanh of the filtered rate gave 263 N: the friction's sign has to pass
+    the forces' filter)."""
+    config = plant_config(350.0)
+    body, geometry = config.rigid_body(), config.geometry.geometry()
+    B = config.actuators.viscous_damping
+    ident = LoadIdentifier(geometry, load_config(None).rigid_body(), B, 1e-3)
+    w = 2 * math.pi
+    for k in range(3000):
+        t = k * 1e-3
+        pose = geometry.neutral.copy()
+        pose[0] += 0.15 * math.sin(w * t)
+        twist, acc = np.zeros(6), np.zeros(6)
+        twist[0] = 0.15 * w * math.cos(w * t)
+        acc[0] = -0.15 * w * w * math.sin(w * t)
+        forces = inverse_dynamics(body, geometry, pose, twist, acc, viscous_damping=B)
+        forces += 300.0 * np.tanh(jacobian(geometry, pose) @ twist / 0.005)
+        ident.update(pose, forces, 1e-3, True)
+    est = ident.estimate
+    assert est.status == "accepted", est.reason
+    assert est.friction_status == "estimated"
+    assert est.accepted_friction == pytest.approx(300.0, abs=10.0)
+    assert est.mass == pytest.approx(350.0, rel=0.01)
+
+
 def test_synthetic_exact_data_identify_the_load() -> None:
     """Exact inverse-dynamics forces: the estimate is accepted and within 1 % / 5 mm."""
     est = _synthetic(0.0).estimate
@@ -177,14 +278,15 @@ def test_kernels_agree_with_the_numpy_reference(plain: bool) -> None:
 
 
 def test_solve_kernel_inverts_like_numpy() -> None:
-    """A random symmetric positive definite 5x5 system: the solve kernel's covariance,
+    """A random symmetric positive definite N_THETA x N_THETA system: the solve kernel's covariance,
     estimate and residual sum of squares against numpy's; a singular one returns -1."""
+    n = _kernels.N_THETA
     rng = np.random.default_rng(3)
-    m = rng.normal(size=(40, 5))
-    info, b = m.T @ m, rng.normal(size=5)
+    m = rng.normal(size=(40, n))
+    info, b = m.T @ m, rng.normal(size=n)
     sums = np.array([50.0, 40.0])
-    prior, mean = rng.uniform(0.1, 1.0, 5), rng.normal(size=5)
-    theta, cov0, work = np.zeros(5), np.zeros((5, 5)), np.zeros(_kernels.WORK_SIZE)
+    prior, mean = rng.uniform(0.1, 1.0, n), rng.normal(size=n)
+    theta, cov0, work = np.zeros(n), np.zeros((n, n)), np.zeros(_kernels.WORK_SIZE)
     solve = _kernels.load_solve_kernel()
     rss = solve(info, b, sums, prior, mean, 2.0, theta, cov0, work)
     expected_cov = np.linalg.inv(info / 4.0 + np.diag(prior))
@@ -194,7 +296,7 @@ def test_solve_kernel_inverts_like_numpy() -> None:
     assert rss == pytest.approx(
         50.0 - 2 * expected_theta @ b + expected_theta @ info @ expected_theta, rel=1e-10
     )
-    assert solve(np.zeros((5, 5)), b, sums, np.zeros(5), mean, 2.0, theta, cov0, work) == -1.0
+    assert solve(np.zeros((n, n)), b, sums, np.zeros(n), mean, 2.0, theta, cov0, work) == -1.0
 
 
 def test_nan_force_never_gives_an_estimate() -> None:
