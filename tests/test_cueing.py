@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -25,8 +26,10 @@ from motiond.cueing.scenarios import (
     VehicleTrace,
     coordinated_turn,
     read_csv,
+    read_mcap,
     scenario,
     write_csv,
+    write_mcap,
 )
 from motiond.kinematics.workspace import is_feasible
 
@@ -181,6 +184,64 @@ def test_trace_csv_round_trip_and_errors(tmp_path: Path) -> None:
     path.write_text("\n".join(lines))
     with pytest.raises(TraceError, match=r"braking\.csv:6: f_y = 'nan' is not finite"):
         read_csv(path)
+
+
+def test_trace_mcap_round_trip_and_errors(tmp_path: Path) -> None:
+    """A scenario written as MCAP reads back equal; a NaN field and a wrong count are named with
+    the message and field; a file that is not MCAP is a TraceError."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "lane.mcap"
+    trace = scenario("lane-change").head(3.0)
+    write_mcap(trace, path)
+    back = read_mcap(path)
+    np.testing.assert_allclose(back.t, trace.t, atol=1e-9)
+    np.testing.assert_allclose(back.specific_force, trace.specific_force, atol=1e-12)
+    np.testing.assert_allclose(back.angular_velocity, trace.angular_velocity, atol=1e-12)
+
+    def write(samples: list[bytes]) -> Path:
+        bad = tmp_path / "bad.mcap"
+        with bad.open("wb") as stream:
+            w = Writer(stream)
+            w.start()
+            channel = w.register_channel(topic="vehicle", message_encoding="json", schema_id=0)
+            for k, data in enumerate(samples):
+                w.add_message(channel, log_time=k * 10**7, publish_time=k * 10**7, data=data)
+            w.finish()
+        return bad
+
+    good = [
+        json.dumps({"t": k * 0.01, "specific_force": [0, 0, 9.81], "angular_velocity": [0, 0, 0]})
+        for k in range(4)
+    ]
+    nan = [*good[:2], good[2].replace("9.81", "NaN"), *good[3:]]
+    with pytest.raises(TraceError, match=r"message 3: specific_force\[2\] = nan is not finite"):
+        read_mcap(write([g.encode() for g in nan]))
+    short = [*good[:1], '{"t": 0.01, "specific_force": [0, 0], "angular_velocity": [0, 0, 0]}']
+    with pytest.raises(TraceError, match=r"message 2: specific_force: expected 3 numbers"):
+        read_mcap(write([g.encode() for g in short]))
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all")
+    with pytest.raises(TraceError, match=r"junk\.mcap"):
+        read_mcap(junk)
+
+
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(data=st.binary(max_size=200), cut=st.integers(0, 2000))
+def test_mcap_trace_reader_rejects_any_bad_file_with_a_trace_error(
+    tmp_path: Path, data: bytes, cut: int
+) -> None:
+    """Arbitrary bytes, and a valid trace file cut short at any point or with bytes appended,
+    either read as a trace or raise TraceError (nothing else)."""
+    path = tmp_path / "fuzz.mcap"
+    write_mcap(scenario("step").head(0.2), path)
+    whole = path.read_bytes()
+    for content in (data, whole[: cut % (len(whole) + 1)], whole + data):
+        path.write_bytes(content)
+        with contextlib.suppress(TraceError):
+            read_mcap(path)
 
 
 def test_cueing_config_is_validated() -> None:

@@ -1,4 +1,4 @@
-"""``motiond cue FILE.csv|SCENARIO``: a vehicle trace through the cueing into the platform, offline.
+"""``motiond cue FILE.csv|FILE.mcap|SCENARIO``: a vehicle trace through the cueing into the platform, offline.
 
 The trace (a CSV, format in :mod:`motiond.cueing.scenarios`, or a shipped scenario's name) goes
 through the configured cueing (or ``--algorithm``) into the simulated plant in lockstep, the
@@ -24,7 +24,9 @@ def register(sub: Any) -> None:
 
     parser = add_command(sub, "cue", _cue, "a vehicle trace through the cueing into the platform")
     parser.add_argument(
-        "trace", metavar="FILE.csv|SCENARIO", help=f"a trace file or one of: {', '.join(SCENARIOS)}"
+        "trace",
+        metavar="FILE.csv|FILE.mcap|SCENARIO",
+        help=f"a trace file or one of: {', '.join(SCENARIOS)}",
     )
     parser.add_argument("--algorithm", choices=("classical", "optimal"), help="default: config")
     parser.add_argument("--duration", type=float, metavar="S", help="only the first S seconds")
@@ -36,18 +38,21 @@ def register(sub: Any) -> None:
 
 
 def _load_trace(args: argparse.Namespace) -> Any:
-    from motiond.cueing.scenarios import SCENARIOS, TraceError, read_csv, scenario
+    from motiond.cueing.scenarios import SCENARIOS, TraceError, read_csv, read_mcap, scenario
 
     if not (math.isfinite(args.rate_hz) and 10.0 <= args.rate_hz <= 1000.0):
         raise CommandError("--rate-hz: expected 10 .. 1000")
     try:
         if args.trace in SCENARIOS:
             trace = scenario(args.trace, args.rate_hz)
+        elif args.trace.endswith(".mcap"):
+            trace = read_mcap(args.trace)
         elif args.trace.endswith(".csv") or Path(args.trace).exists():
             trace = read_csv(args.trace)
         else:
             raise CommandError(
-                f"{args.trace}: neither a .csv file nor a scenario ({', '.join(SCENARIOS)})"
+                f"{args.trace}: neither a .csv or .mcap file nor a scenario"
+                f" ({', '.join(SCENARIOS)})"
             )
     except TraceError as exc:
         raise CommandError(str(exc)) from None

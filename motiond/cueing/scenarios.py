@@ -7,12 +7,16 @@ angular velocity ``w = R^T B(angles) angles'`` in the vehicle frame (eqs. 2.4, 2
 gravity seen through the vehicle's own tilt is in it, as a person in the vehicle feels it.
 
 A trace file (CSV) has a header ``t,f_x,f_y,f_z,w_x,w_y,w_z`` and one row per sample at a
-constant period, SI units (s, m/s^2, rad/s), vehicle frame.
+constant period, SI units (s, m/s^2, rad/s), vehicle frame. A trace in MCAP has one JSON message
+per sample on the topic ``vehicle`` (:data:`MCAP_TOPIC`): ``{"t": s, "specific_force": [3],
+"angular_velocity": [3]}``, the fields of a ``cmd/vehicle`` sample plus its time.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +30,8 @@ from motiond.kinematics.rotation import euler_rate_matrix, rotation_matrix
 Array = NDArray[np.float64]
 
 COLUMNS = ("t", "f_x", "f_y", "f_z", "w_x", "w_y", "w_z")
+#: the topic of a vehicle trace in MCAP, one JSON message per sample
+MCAP_TOPIC = "vehicle"
 
 
 class TraceError(ValueError):
@@ -239,6 +245,86 @@ def read_csv(path: str | Path) -> VehicleTrace:
                 raise TraceError(f"{path}:{number}: {name} = {cell.strip()!r} is not finite")
             row.append(value)
         rows.append(row)
+    return _trace_from_rows(path, rows)
+
+
+def write_mcap(trace: VehicleTrace, path: str | Path) -> None:
+    """The trace as MCAP: one JSON message per sample on :data:`MCAP_TOPIC`."""
+    from mcap.well_known import MessageEncoding, SchemaEncoding
+    from mcap.writer import Writer
+
+    with open(path, "wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="", library="motiond")
+        schema = writer.register_schema(
+            name="motiond.VehicleSample", encoding=SchemaEncoding.JSONSchema, data=b"{}"
+        )
+        channel = writer.register_channel(
+            topic=MCAP_TOPIC, message_encoding=MessageEncoding.JSON, schema_id=schema
+        )
+        for k in range(trace.t.size):
+            sample = {
+                "t": float(trace.t[k]),
+                "specific_force": trace.specific_force[k].tolist(),
+                "angular_velocity": trace.angular_velocity[k].tolist(),
+            }
+            stamp = round(trace.t[k] * 1e9)
+            writer.add_message(
+                channel, log_time=stamp, publish_time=stamp, data=json.dumps(sample).encode()
+            )
+        writer.finish()  # type: ignore[no-untyped-call]
+
+
+def read_mcap(path: str | Path) -> VehicleTrace:
+    """A trace from MCAP (:data:`MCAP_TOPIC`); :class:`TraceError` names the file, the
+    message (1-based, in log order) and the field of a bad value."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    path = Path(path)
+    rows: list[list[float]] = []
+    try:
+        with path.open("rb") as stream:
+            reader = make_reader(stream)
+            for number, (_schema, _channel, message) in enumerate(
+                reader.iter_messages(topics=[MCAP_TOPIC], log_time_order=True), start=1
+            ):
+                rows.append(_mcap_sample(path, number, message.data))
+    except OSError as exc:
+        raise TraceError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except (McapError, ValueError, KeyError, EOFError, struct.error) as exc:  # the container
+        raise TraceError(f"{path}: not a readable MCAP file: {exc}") from None
+    return _trace_from_rows(path, rows)
+
+
+def _mcap_sample(path: Path, number: int, data: bytes) -> list[float]:
+    """One message's ``[t, f_x, f_y, f_z, w_x, w_y, w_z]``, checked."""
+    where = f"{path}: message {number}"
+    try:
+        sample = json.loads(data)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise TraceError(f"{where}: not JSON: {exc}") from None
+    if not isinstance(sample, dict):
+        raise TraceError(f"{where}: expected a JSON object")
+    row = [_finite(where, "t", sample.get("t"))]
+    for key in ("specific_force", "angular_velocity"):
+        values = sample.get(key)
+        if not isinstance(values, list) or len(values) != 3:
+            raise TraceError(f"{where}: {key}: expected 3 numbers")
+        row.extend(_finite(where, f"{key}[{i}]", v) for i, v in enumerate(values))
+    return row
+
+
+def _finite(where: str, name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TraceError(f"{where}: {name}: expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise TraceError(f"{where}: {name} = {value!r} is not finite")
+    return float(value)
+
+
+def _trace_from_rows(path: Path, rows: list[list[float]]) -> VehicleTrace:
+    """Rows ``[t, f, w]`` at a constant period of 1-100 ms as a trace, or :class:`TraceError`."""
     if len(rows) < 2:
         raise TraceError(f"{path}: expected at least 2 samples, got {len(rows)}")
     table = np.array(rows)
