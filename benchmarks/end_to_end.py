@@ -352,7 +352,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--axes", default="x,y,z,roll,pitch,yaw")
     parser.add_argument("--freqs", default="0.1,0.5,1,2,3,5", help="Hz, comma-separated")
-    parser.add_argument("--levels", default="50,100", help="% of A_max, comma-separated")
+    parser.add_argument("--levels", default="50,100", help="%% of A_max, comma-separated")
     parser.add_argument("--rates", default="100,500", help="stream rates, Hz")
     parser.add_argument("--velocity", choices=("both", "with", "without"), default="both")
     parser.add_argument("--periods", type=int, default=4, help="periods fitted (at least 2 s)")
