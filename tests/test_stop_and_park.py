@@ -34,23 +34,33 @@ SERVO_LENGTH, SERVO_ANGLE = 0.003, math.radians(0.5)
 Source = Callable[[float], tuple[np.ndarray, np.ndarray]]
 
 
-def ramp(axis: int, speed: float, start: float) -> Source:
-    """A pose moving on ``axis`` from ``start`` at ``speed`` (m/s or rad/s), with velocity."""
+def ramp(axis: int, speed: float, rise: float = 0.5) -> Source:
+    """A pose leaving neutral on ``axis`` from rest, its speed rising to ``speed`` (m/s or
+    rad/s) over ``rise`` s as ``(1 - cos)/2`` (no acceleration step), then constant; with
+    velocity."""
+    k = math.pi / rise
 
     def source(t: float) -> tuple[np.ndarray, np.ndarray]:
         pose, velocity = np.zeros(6), np.zeros(6)
-        pose[axis], velocity[axis] = start + speed * t, speed
+        if t < rise:
+            pose[axis] = speed * (0.5 * t - math.sin(k * t) / (2.0 * k))
+            velocity[axis] = speed * 0.5 * (1.0 - math.cos(k * t))
+        else:
+            pose[axis], velocity[axis] = speed * (0.5 * rise + t - rise), speed
         return pose, velocity
 
     return source
 
 
 def sine(axis: int, amplitude: float, hz: float) -> Source:
+    """``amplitude (1 - cos wt)`` on ``axis``: from rest at neutral (an acceleration step the
+    tracking law takes up at once), with velocity."""
     w = 2.0 * math.pi * hz
 
     def source(t: float) -> tuple[np.ndarray, np.ndarray]:
         pose, velocity = np.zeros(6), np.zeros(6)
-        pose[axis], velocity[axis] = amplitude * math.sin(w * t), amplitude * w * math.cos(w * t)
+        pose[axis] = amplitude * (1.0 - math.cos(w * t))
+        velocity[axis] = amplitude * w * math.sin(w * t)
         return pose, velocity
 
     return source
@@ -77,16 +87,16 @@ def vehicle_surge() -> Source:
 # (name, a new source, axis, where (m or rad) the stop or park is asked, what is asked, the least
 # speed (m/s or rad/s) of the setpoint on that axis then)
 CASES = [
-    ("sine x 0.35 m 0.45 Hz, park at 0.2 m", lambda: sine(0, 0.35, 0.45), 0, 0.2, "park", 0.95),
-    ("ramp x 0.95 m/s, park at 0.5 m", lambda: ramp(0, 0.95, -0.3), 0, 0.5, "park", 0.95),
-    ("ramp x 0.95 m/s, stop at 0.65 m", lambda: ramp(0, 0.95, -0.3), 0, 0.65, "stop", 0.95),
+    ("1-cos x 0.35 m 0.45 Hz, park at 0.2 m", lambda: sine(0, 0.35, 0.45), 0, 0.2, "park", 0.85),
+    ("ramp x 0.95 m/s, park at 0.5 m", lambda: ramp(0, 0.95), 0, 0.5, "park", 0.9),
+    ("ramp x 0.95 m/s, stop at 0.65 m", lambda: ramp(0, 0.95), 0, 0.65, "stop", 0.9),
     (
         "ramp pitch 28.5 deg/s, park at 20 deg",
-        lambda: ramp(4, math.radians(28.5), 0.0),
+        lambda: ramp(4, math.radians(28.5)),
         4,
         math.radians(20.0),
         "park",
-        math.radians(28.0),
+        math.radians(27.0),
     ),
     ("vehicle surge 6 m/s^2 cued, park at 0.1 m", vehicle_surge, 0, 0.1, "park", 0.5),
 ]
