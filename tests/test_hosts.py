@@ -335,6 +335,7 @@ class Pacer:
 
     def __init__(self, send: Callable[[], None], rate: float) -> None:
         self.send, self.period = send, 1.0 / rate
+        self.sent = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -342,6 +343,7 @@ class Pacer:
         next_t = time.monotonic()
         while not self._stop.is_set():
             self.send()
+            self.sent += 1
             next_t += self.period
             self._stop.wait(max(next_t - time.monotonic(), 0.0))
 
@@ -364,7 +366,7 @@ def test_vehicle_commands_over_zenoh_move_the_platform(daemon: Daemon) -> None:
     with Client(daemon.endpoint) as a:
         a.subscribe_events(events.append)
         a.engage("alice")
-        with Pacer(lambda: a.send_vehicle(force, [0.0, 0.0, 0.0]), 100.0):
+        with Pacer(lambda: a.send_vehicle(force, [0.0, 0.0, 0.0]), 100.0) as pacer:
             wait_for(lambda: mode_of(a) == "engaged", 20.0, "engaged")
             wait_for(lambda: a.status()["pose"][0] > 0.02, 10.0, "the surge")
             wait_for(lambda: a.status()["pose"][4] < -0.005, 10.0, "the tilt (nose up)")
@@ -393,7 +395,9 @@ def test_vehicle_commands_over_zenoh_move_the_platform(daemon: Daemon) -> None:
         )
         assert any("does not hold the platform" in r for r in reasons), reasons
         bridge = a.status()["bridge"]
-        assert bridge["vehicle_accepted"] > 50 and bridge["denied_commands"] >= 1
+        # most of the stream accepted (the last few may still be in flight)
+        assert bridge["vehicle_accepted"] >= max(20, pacer.sent // 2), (bridge, pacer.sent)
+        assert bridge["denied_commands"] >= 1
         wait_for(lambda: mode_of(a) in ("holding", "parking"), 5.0, "the stale stream's hold")
         a.park()
         wait_for(lambda: mode_of(a) == "safe", 60.0, "safe after park")
