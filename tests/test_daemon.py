@@ -37,9 +37,9 @@ def free_port() -> int:
 
 
 class Daemon:
-    """``motiond run`` in a subprocess, with its log."""
+    """``motiond run`` in a subprocess, with its log (``config``: tests/configs/daemon.yaml)."""
 
-    def __init__(self, tmp: Path) -> None:
+    def __init__(self, tmp: Path, config: Path = CONFIG) -> None:
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.log = tmp / "daemon.log"
@@ -51,7 +51,7 @@ class Daemon:
                 "motiond.cli",
                 "run",
                 "--config",
-                str(CONFIG),
+                str(config),
                 "--listen",
                 self.endpoint,
             ],

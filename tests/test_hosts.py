@@ -8,8 +8,6 @@ import json
 import math
 import socket
 import struct
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -298,25 +296,7 @@ class HostsDaemon(Daemon):
         data.setdefault("hosts", {})["vehicle_input"] = True  # off in the other daemon tests
         config = tmp / "daemon.yaml"
         config.write_text(yaml.safe_dump(data))
-        self.port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.log = tmp / "daemon.log"
-        self._log = self.log.open("wb")
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "motiond.cli",
-                "run",
-                "--config",
-                str(config),
-                "--listen",
-                self.endpoint,
-            ],
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            cwd=ROOT,
-        )
+        super().__init__(tmp, config)
 
 
 @pytest.fixture
