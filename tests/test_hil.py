@@ -188,7 +188,7 @@ def test_sigkill_of_the_daq_trips_within_three_missed_frames(tmp_path: Path) -> 
     the daemon on the third missed sample (the rules' own count), isolation off. A trip from a
     VM stall before the kill, or a first trip after it that is not the missing frames (a late
     or lost frame as the DAQ died), is reset and the kill taken again on a fresh DAQ (at most
-    3 kills)."""
+    6 attempts: the VM's stalls trip the 3-sample rules often)."""
     b = Bench(
         tmp_path,
         {"limits": {"transducer_stale_cycles": 3}, "driver_options": {"missed_frames": 3}},
@@ -206,7 +206,7 @@ def test_sigkill_of_the_daq_trips_within_three_missed_frames(tmp_path: Path) -> 
                 )
 
             trips: list[dict[str, Any]] = []
-            for _attempt in range(3):
+            for _attempt in range(6):
                 if b.daq.poll() is not None:
                     b.start_daq()
                 if mode_of(c) == "fault":
