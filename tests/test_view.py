@@ -152,7 +152,9 @@ def test_view_serves_scene_and_state_at_the_configured_rate(daemon: Daemon, tmp_
     """Starts `motiond view --rate 20` against the daemon, subscribes with a WebSocket client
     for 3 s and checks: no client capability advertised; the scene and transforms are
     foxglove protobuf channels with messages; every state carries every field and the states
-    are 1/20 s apart on the daemon's clock (median), none closer than half that."""
+    are 1/20 s apart on the daemon's clock (median), and no second of the daemon's clock holds
+    more than 21 of them (the view's schedule may take a state up to half a period early after
+    a late one, never a burst)."""
     port = free_port()
     log = (tmp_path / "view.log").open("wb")
     view = subprocess.Popen(
@@ -179,7 +181,9 @@ def test_view_serves_scene_and_state_at_the_configured_rate(daemon: Daemon, tmp_
         assert all(name in s for name in REQUIRED), sorted(set(REQUIRED) - set(s))
     dt = np.diff([s["t"] for s in states])
     assert 0.045 <= float(np.median(dt)) <= 0.07, dt
-    assert bool(np.all(dt >= 0.025)), dt
+    t = np.array([s["t"] for s in states])
+    per_second = np.searchsorted(t, t + 1.0, side="left") - np.arange(t.size)
+    assert int(per_second.max()) <= 21, (int(per_second.max()), dt)
     assert len(got[SCENE_TOPIC]) >= 20 and all(len(d) > 100 for _s, d in got[SCENE_TOPIC])
     assert len(got[TRANSFORMS_TOPIC]) >= 20
 
