@@ -319,8 +319,11 @@ def test_identify_over_zenoh_and_from_the_command_line(daemon: Daemon) -> None:
             assert end is not None and end["maneuver"] == "done", end
             assert end["status"] == "applied", end
             assert end["mass"] == pytest.approx(250.0, rel=0.05)
+            wait_for(  # the event is sent at once, the state at its own rate
+                lambda: c.status()["identification"]["maneuver"] is False, 2.0, "a state after"
+            )
             load = c.status()["identification"]
-            assert load["status"] == "applied" and load["maneuver"] is False
+            assert load["status"] == "applied"
             assert load["mass"] == pytest.approx(250.0, rel=0.05) and load["mass_std"] > 0.0
             assert len(load["com"]) == 3 and len(load["inertia_std"]) == 3
         c.park()

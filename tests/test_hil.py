@@ -188,7 +188,8 @@ def test_sigkill_of_the_daq_trips_within_three_missed_frames(tmp_path: Path) -> 
     the daemon on the third missed sample (the rules' own count), isolation off. A trip from a
     VM stall before the kill, or a first trip after it that is not the missing frames (a late
     or lost frame as the DAQ died), is reset and the kill taken again on a fresh DAQ (at most
-    6 attempts: the VM's stalls trip the 3-sample rules often)."""
+    12 attempts, 0.1 s healthy before each kill: the VM's stalls trip the 3-sample rules
+    often)."""
     b = Bench(
         tmp_path,
         {"limits": {"transducer_stale_cycles": 3}, "driver_options": {"missed_frames": 3}},
@@ -206,13 +207,13 @@ def test_sigkill_of_the_daq_trips_within_three_missed_frames(tmp_path: Path) -> 
                 )
 
             trips: list[dict[str, Any]] = []
-            for _attempt in range(6):
+            for _attempt in range(12):
                 if b.daq.poll() is not None:
                     b.start_daq()
                 if mode_of(c) == "fault":
                     reset_until_ok(c, 10.0)
                 events.clear()
-                time.sleep(0.3)
+                time.sleep(0.1)
                 if any(e.get("kind") == "trip" for e in events):  # a stall tripped it: again
                     continue
                 os.kill(b.daq.pid, signal.SIGKILL)
@@ -225,7 +226,7 @@ def test_sigkill_of_the_daq_trips_within_three_missed_frames(tmp_path: Path) -> 
             first = trips[0]
             assert first["name"] in ("transducer_stale", "bad_frame"), first
             if first["name"] == "transducer_stale":
-                assert max(first["cycles"]) == 3
+                assert max(first["cycles"]) == 3, trips
             else:
                 assert any("no good frame" in f for f in first["faults"]), first
             wait_for(lambda: mode_of(c) == "fault", 2.0, "fault in the state (100 Hz)")

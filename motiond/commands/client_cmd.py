@@ -194,6 +194,24 @@ def _load_text(load: dict[str, Any]) -> str:
 IDENTIFY_WAIT = 60.0
 
 
+#: s to wait for a state that shows the maneuver over: the verdict event is sent at once, the
+#: state at its own rate (docs/zenoh.md)
+STATE_AFTER_VERDICT = 2.0
+
+
+def _state_after_the_maneuver(client: Any) -> dict[str, Any]:
+    """The first state whose ``identification.maneuver`` is false (the last one after
+    ``STATE_AFTER_VERDICT`` s)."""
+    deadline = time.monotonic() + STATE_AFTER_VERDICT
+    while True:
+        state: dict[str, Any] = client.status()
+        if state.get("identification", {}).get("maneuver") is False:
+            return state
+        if time.monotonic() > deadline:
+            return state
+        time.sleep(0.02)
+
+
 def _identify(args: argparse.Namespace) -> int:
     done = threading.Event()
     result: dict[str, Any] = {}
@@ -219,7 +237,7 @@ def _identify(args: argparse.Namespace) -> int:
                 )
         except KeyboardInterrupt:
             return 130
-        state = client.status()
+        state = _state_after_the_maneuver(client)
     load = state.get("identification", {})
     emit(args, {"identification": load, "event": result}, _load_text(load))
     print(
