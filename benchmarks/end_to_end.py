@@ -146,6 +146,10 @@ class Point:
     error: str = ""
 
 
+#: s of the neutral pose at rest streamed after each sine (benchmarks/latency.py's come_to_rest)
+REST = 0.8
+
+
 def stream_point(
     c: Client,
     states: list[tuple[float, Array, Array, str]],
@@ -181,7 +185,7 @@ def stream_point(
         elif delay < -0.5:
             next_t = time.monotonic()
     # back to neutral smoothly: a quarter period's ramp would be a step; stream rest
-    come_to_rest(c, 0.8)
+    come_to_rest(c, REST)
     start, end = t0 + settle, t0 + settle + fitted
     cmd = np.array([(t - t0, y) for t, y in commands if start <= t < end])
     rows = [s for s in states[first:] if start <= s[0] < end]
@@ -205,7 +209,7 @@ def stream_point(
 
 
 def lockstep_point(
-    config: Config,
+    ls: Any,
     p: Point,
     rate: float,
     with_velocity: bool,
@@ -215,16 +219,15 @@ def lockstep_point(
     jitter: float,
     drop: float = 0.0,
 ) -> None:
-    """The same sine through the daemon's controller and simulated plant in lockstep (plant
-    time, no network, no machine stalls): the client's samples sent every 1/rate s, each
-    arriving ``delay`` plus up to ``jitter`` s later (Zenoh's one-way figures on this host),
-    a fraction ``drop`` never arriving; the state's pose against the send times, like the Zenoh run."""
-    from motiond.lockstep import Lockstep
-
+    """The same sine through the daemon's controller and simulated plant in lockstep (``ls``,
+    a :class:`motiond.lockstep.Lockstep`: plant time, no network, no machine stalls): the
+    client's samples sent every 1/rate s, each arriving ``delay`` plus up to ``jitter`` s
+    later (Zenoh's one-way figures on this host), a fraction ``drop`` never arriving; the
+    state's pose against the send times, then ``REST`` s of the neutral pose at rest, like
+    the Zenoh run (one controller for a series: each sine starts from a resting stream)."""
     rng = np.random.default_rng(p.axis * 1000 + int(p.frequency * 100))
-    ls = Lockstep(config, seed=0)
-    if not ls.engage(30.0):
-        p.error = "did not engage (lockstep)"
+    if ls.controller.mode.value != "engaged":
+        p.error = f"not engaged (lockstep: {ls.controller.mode.value})"
         return
     w = 2 * math.pi * p.frequency
     fitted = math.ceil(max(periods / p.frequency, 2.0) * p.frequency) / p.frequency
@@ -262,6 +265,12 @@ def lockstep_point(
             out.append(float(ls.controller.state.pose[p.axis]))
             sp.append(float(ls.controller.state.setpoint[p.axis]))
             modes.add(ls.controller.mode.value)
+    rest = ls.t + REST  # come_to_rest's stream: neutral, at rest, 100 Hz
+    while ls.t < rest:
+        if ls.t >= next_send - 1e-12:
+            ls.controller.command(np.zeros(6), np.zeros(6), ls.t, ls.t - delay)
+            next_send = ls.t + 0.01
+        ls.step(None, record=False)
     times = np.array(ts)
     ref = fit(times, p.amplitude * np.sin(w * times), p.frequency)
 
@@ -431,9 +440,13 @@ def main() -> int:
                         f"\nlockstep, stream {rate:g} Hz, velocity {'given' if with_velocity else 'not given'}, transport {args.delay * 1e3:g} ms + up to {args.jitter * 1e3:g} ms, {args.drop:.0%} dropped:",
                         flush=True,
                     )
+                    from motiond.lockstep import Lockstep
+
+                    ls = Lockstep(config, seed=0)
+                    ls.engage(30.0)
                     for p in points:
                         lockstep_point(
-                            config,
+                            ls,
                             p,
                             rate,
                             with_velocity,

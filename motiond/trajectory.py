@@ -755,7 +755,9 @@ class StreamSample:
     ``time`` (s), each axis scaled by ``scale`` (1 for a stream inside the envelope). ``step``: the sample
     jumped further than the envelope's speed allows over its interval (a step or a spike):
     its velocity and acceleration are zero, the generator moves there as a point-to-point
-    target. The object and its arrays are reused by the next update.
+    target. ``restart``: the hold's derivatives restarted at this sample (a kink or a pause
+    in a moving stream): the tracker takes the stream up anew, as at its start. The object
+    and its arrays are reused by the next update.
     """
 
     pose: Array = field(default_factory=lambda: np.zeros(AXES))
@@ -765,6 +767,7 @@ class StreamSample:
     scale: Array = field(default_factory=lambda: np.ones(AXES))
     time: float = 0.0
     step: bool = False
+    restart: bool = False
 
 
 class StreamShaper:
@@ -791,12 +794,23 @@ class StreamShaper:
     allows over the interval (times ``STEP_FACTOR``) is not a sampled trajectory: the hold
     restarts there at rest (``step``), and the generator shapes the move, time-optimally and
     without overshoot. A gap longer than ``pause`` (s) or a time going backwards restarts too.
+
+    Kinks: a stream whose acceleration jumps at one sample (a sine started at full speed from
+    rest, a stream that stops dead; ``KINK_FACTOR``) restarts the hold's derivatives at that
+    sample, moving, without scaling the stream: the central differences across a kink read
+    an acceleration of ``Δv / (t₂ - t₀)`` that lasts two samples, and scaling on it would
+    shrink the whole stream for seconds (the release). The tracker takes it up anew
+    (``restart``: fade-in or plan), as at a stream's start.
     """
 
     #: demand above a limit is scaled down to this fraction of it
     FEASIBLE = 0.98
     #: a jump beyond this many times the speed limit over the interval is a step
     STEP_FACTOR = 2.0
+    #: a jump of the stream's acceleration between two intervals beyond this many times the
+    #: limit is a kink (:meth:`_kinked`): exactly the jump whose central difference would read
+    #: as a demand above the limit; a sine at k A/w^2 sampled every T jumps by only k A wT
+    KINK_FACTOR = 2.0
 
     __slots__ = (
         "_acceleration",
@@ -807,6 +821,7 @@ class StreamShaper:
         "_curvatures",
         "_demand",
         "_have_acceleration",
+        "_kink",
         "_last_acceleration",
         "_poses",
         "_sample",
@@ -842,6 +857,7 @@ class StreamShaper:
         self._count = 0
         self._demand = np.zeros(AXES)
         self._work = np.zeros(AXES)
+        self._kink = np.zeros(AXES)
         self._curvature = np.zeros(AXES)
         self._curvature_time = 0.0
         self._curvatures = False
@@ -909,21 +925,67 @@ class StreamShaper:
         work /= self._acceleration
         np.maximum(demand, work, out=demand)
 
+    def _kinked(self, pose: Array, velocity: Array | None, gap: float) -> bool:
+        """True when the stream's acceleration jumps at this sample by more than
+        ``KINK_FACTOR`` times the limit: the jump the central differences would read as a
+        demand above the limit (a sine at k A/w^2 sampled every T jumps by k A wT).
+
+        Velocity given (two samples before this one): the interval accelerations ``a =
+        (v - v₂)/gap`` and ``a₂ = (v₂ - v₁)/(t₂ - t₁)``, kink if ``|a - a₂| > K A`` (the central
+        difference across a jump ``Δv`` reads ``Δv / 2T``). Poses alone (three before): the
+        second divided differences of the poses, kink if they differ by more than ``K A / 2``
+        (the poses' curvature across a jump in slope reads it twice as high)."""
+        p, t, kink, work = self._poses, self._times, self._kink, self._work
+        before = t[2] - t[1]
+        if velocity is not None and self._count >= 2:
+            v = self._velocities
+            np.subtract(velocity, v[2], out=kink)
+            kink /= gap
+            np.subtract(v[2], v[1], out=work)
+            work /= before
+            threshold = self.KINK_FACTOR
+        elif velocity is None and self._count >= 3:
+            earlier = t[1] - t[0]
+            # the newest second divided difference, 2 (s - s₂) / (gap + before) ...
+            np.subtract(pose, p[2], out=kink)
+            kink /= gap
+            np.subtract(p[2], p[1], out=work)
+            work /= before
+            kink -= work
+            kink *= 2.0 / (gap + before)
+            # ... and the one before it, 2 (s₂ - s₁) / (before + earlier)
+            np.subtract(p[1], p[0], out=self._demand)  # free until _stream_demand
+            self._demand /= earlier
+            self._demand *= -1.0
+            self._demand += work
+            np.multiply(self._demand, 2.0 / (before + earlier), out=work)
+            threshold = 0.5 * self.KINK_FACTOR
+        else:
+            return False
+        kink -= work
+        np.abs(kink, out=kink)
+        kink /= self._acceleration
+        return bool(np.any(kink > threshold))
+
     def update(self, pose: Array, velocity: Array | None, sent: float) -> StreamSample:
         """Add a sample (finite 6-vectors, already accepted; ``sent`` in s) and return the state
         to aim at. Never raises on finite input."""
         s = self._sample
-        s.step = False
+        s.step = s.restart = False
         if self._count:
             last = self._times[2]
             gap = sent - last
             if not (0.0 < gap <= self.pause):  # a pause, or a time going backwards (or NaN)
                 self._count = 0
+                s.restart = True
             else:
                 jump = np.abs(pose - self._poses[2])
                 if np.any(jump > self.STEP_FACTOR * self._speed * gap):
                     self._count = 0
                     s.step = True
+                elif self._kinked(pose, velocity, gap):
+                    self._count = 0  # the derivatives restart here; the hold keeps moving
+                    s.restart = True
         self._push(sent, pose, velocity)
         n = self._count
         if n < 3:
@@ -1170,9 +1232,9 @@ class StreamTracker:
         st.jerk[:] = sample.jerk
         st.time = sample.time
         st.step = sample.step
-        if not self._have:
+        if not self._have or sample.restart:  # a new stream (or one restarted): taken up anew
             self._tracking = False
-            self._boxed = False
+            self._boxed = self._boxed and self._have
             self._fade_pending = True
             self._samples = 0
         self._samples += 1

@@ -742,3 +742,45 @@ def test_a_stream_that_stops_anywhere_stays_in_the_envelope(start: Array, veloci
     assert s.done and np.all(np.abs(s.velocity) < 1e-9)  # stopped
     assert np.all(np.abs(poses) <= BOX + 1e-9)  # inside
     assert_within_limits(np.array(poses), DT)
+
+
+@pytest.mark.parametrize("frequency", [1.0, 5.0])
+@pytest.mark.parametrize("with_velocity", [True, False])
+def test_a_sine_started_at_full_speed_from_a_resting_stream_is_not_scaled(
+    with_velocity: bool, frequency: float
+) -> None:
+    """A 100 Hz stream at rest for 1 s, then a sine on x at the largest amplitude the envelope
+    allows (1 Hz: V/w; 5 Hz: A/w^2), started at full speed (a kink: 0 to its speed in one
+    sample), then rest again at 0.01 m (a kink, not a step): the scale stays 1 throughout,
+    and over the sine's whole periods after its first 1.2 s (the tracker's 1 s fade-in) the
+    setpoint's gain and lag are within the hold's tolerance."""
+    w = 2 * math.pi * frequency
+    amplitude = min(ENV.velocity / w, ENV.acceleration / w**2)
+    gen = TrajectoryGenerator(ENV, DT)
+    shaper, tracker = StreamShaper(ENV), StreamTracker(gen)
+    start, stop = 1.0, 4.0  # the sine's start and end, s
+    n = round(5.0 / DT)
+    t = DT * np.arange(n, dtype=np.float64)
+    x, command, scales = np.empty(n), np.zeros(n), []
+    for k in range(n):
+        now = t[k]
+        if k % 10 == 0:
+            p, v = np.zeros(6), np.zeros(6)
+            if start <= now < stop:
+                p[0] = amplitude * math.sin(w * (now - start))
+                v[0] = amplitude * w * math.cos(w * (now - start))
+            elif now >= stop:
+                p[0] = 0.01
+            sample = shaper.update(p, v if with_velocity else None, now)
+            scales.append(float(sample.scale[0]))
+            tracker.follow(sample)
+        if start <= now < stop:
+            command[k] = amplitude * math.sin(w * (now - start))
+        x[k] = tracker.step(now).pose[0]
+    assert min(scales) == 1.0, min(scales)
+    m = t < stop
+    gain, lag = response(t[m] - start, x[m], command[m], frequency, after=1.2)
+    tolerance = hold_tolerance("velocity" if with_velocity else "estimated", frequency, 100.0)
+    assert abs(gain - 1.0) < tolerance, gain
+    assert abs(lag) * w < tolerance, lag
+    assert abs(x[-1] - 0.01) < 1e-4
