@@ -1118,6 +1118,9 @@ class StreamTracker:
     ACCELERATION_TOLERANCE = 0.1
     #: the tracking law's bandwidth is tried divided by these in turn before the plan
     SLOWER = (1.0, 1.5, 2.25, 3.375)
+    #: at most this many periods the loop skipped are stepped before the current one
+    #: (:meth:`step`); a longer stall leaves the setpoint behind by the rest
+    CATCH_UP = 4
     #: the shaping plan's attempts (see :meth:`_shape`): horizon in multiples of ``horizon``,
     #: and whether the target carries the reference's acceleration
     ATTEMPTS = ((1.0, True), (2.5, True))
@@ -1139,6 +1142,7 @@ class StreamTracker:
         "_k1",
         "_k2",
         "_k3",
+        "_last_now",
         "_otg",
         "_out",
         "_ref_a",
@@ -1197,6 +1201,7 @@ class StreamTracker:
         self._fade_time = 0.0
         self._fade_pending = False
         self._samples = 0  # of the stream being followed
+        self._last_now = math.nan  # the last step's time
         self._otg = ruckig.Ruckig(AXES, generator.period)
         self._inp = ruckig.InputParameter(AXES)
         self._inp.max_jerk = list(generator._jerk)
@@ -1222,6 +1227,7 @@ class StreamTracker:
         self._boxed = False
         self._fade_start = math.nan
         self._fade_pending = False
+        self._last_now = math.nan
 
     def follow(self, sample: StreamSample) -> None:
         """A new sample of the stream (from :class:`StreamShaper`; copied)."""
@@ -1233,6 +1239,8 @@ class StreamTracker:
         st.time = sample.time
         st.step = sample.step
         if not self._have or sample.restart:  # a new stream (or one restarted): taken up anew
+            if not self._have:
+                self._last_now = math.nan
             self._tracking = False
             self._boxed = self._boxed and self._have
             self._fade_pending = True
@@ -1384,7 +1392,27 @@ class StreamTracker:
         return False
 
     def step(self, now: float) -> TrajectorySample:
-        """The setpoint for the cycle at ``now`` (s, the clock of the samples' times)."""
+        """The setpoint for the cycle at ``now`` (s, the clock of the samples' times).
+
+        The law, the plan and the generator advance one period per step: after cycles the
+        loop skipped (``now`` more than a period after the last step), the periods missed
+        are stepped first, up to ``CATCH_UP`` of them, so that the setpoint stays at the
+        stream's time instead of falling a period behind it per skipped cycle."""
+        if not self._have:
+            self._last_now = math.nan
+            return self._gen.step()
+        period = self._gen.period
+        missed = 0
+        since = now - self._last_now  # NaN (never stepped): none missed
+        if since > 1.5 * period:
+            missed = min(int(since / period + 0.5) - 1, self.CATCH_UP)
+        self._last_now = now
+        for k in range(missed, 0, -1):
+            self._step_at(now - k * period)
+        return self._step_at(now)
+
+    def _step_at(self, now: float) -> TrajectorySample:
+        """One period of :meth:`step`, ending at ``now``."""
         gen, s = self._gen, self._sample
         if not self._have:
             return gen.step()

@@ -784,3 +784,37 @@ def test_a_sine_started_at_full_speed_from_a_resting_stream_is_not_scaled(
     assert abs(gain - 1.0) < tolerance, gain
     assert abs(lag) * w < tolerance, lag
     assert abs(x[-1] - 0.01) < 1e-4
+
+
+@pytest.mark.parametrize("with_velocity", [True, False])
+def test_skipped_cycles_do_not_put_the_setpoint_behind_the_stream(with_velocity: bool) -> None:
+    """A 5 Hz sine on x at A/w^2 (the acceleration limit) streamed at 100 Hz from the
+    generator's rest, the tracker stepped on a 1 kHz clock that skips the next deadline
+    after 3 % of the cycles at random (now jumps 2 ms): over whole periods after 1.5 s the
+    setpoint's gain and lag are within the hold's tolerance plus 1 %, never past 1.05 times
+    the commanded excursion."""
+    frequency, w = 5.0, 2 * math.pi * 5.0
+    amplitude = ENV.acceleration / w**2
+    gen = TrajectoryGenerator(ENV, DT)
+    shaper, tracker = StreamShaper(ENV), StreamTracker(gen)
+    rng = np.random.default_rng(3)
+    times, x, next_send, now = [], [], 0.0, 0.0
+    while now < 4.0:
+        while next_send <= now + 1e-12:
+            p, v = np.zeros(6), np.zeros(6)
+            p[0] = amplitude * math.sin(w * next_send)
+            v[0] = amplitude * w * math.cos(w * next_send)
+            tracker.follow(shaper.update(p, v if with_velocity else None, next_send))
+            next_send += 0.01
+        sample = tracker.step(now)
+        times.append(now)
+        x.append(float(sample.pose[0]))
+        now += DT * (2 if rng.random() < 0.03 else 1)
+    t, y = np.array(times), np.array(x)
+    command = amplitude * np.sin(w * t)
+    gain, lag = response(t, y, command, frequency, after=1.5)
+    tolerance = hold_tolerance("velocity" if with_velocity else "estimated", frequency, 100.0)
+    assert abs(gain - 1.0) < tolerance + 0.01, gain
+    assert abs(lag) * w < tolerance + 0.01, lag
+    assert np.abs(y[t > 1.5]).max() <= 1.05 * amplitude
+    assert int(np.sum(np.diff(t) > 1.5 * DT)) > 50  # the clock did skip
