@@ -818,3 +818,35 @@ def test_skipped_cycles_do_not_put_the_setpoint_behind_the_stream(with_velocity:
     assert abs(lag) * w < tolerance + 0.01, lag
     assert np.abs(y[t > 1.5]).max() <= 1.05 * amplitude
     assert int(np.sum(np.diff(t) > 1.5 * DT)) > 50  # the clock did skip
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_poses_alone_at_the_acceleration_limit_with_jittered_stamps_stay_near_the_stream(
+    seed: int,
+) -> None:
+    """A 5 Hz yaw sine at A/w^2 sent as poses alone at 100 Hz, each stamped 0-2 ms after its
+    nominal time (the pose computed at the stamp), the tracker on a 1 kHz clock that skips a
+    deadline after 4 % of the cycles: over 6 s, after the first second, the setpoint's gain
+    is within 1 dB and its lag at most 15 degrees."""
+    frequency, w = 5.0, 2 * math.pi * 5.0
+    amplitude = ENV.angular_acceleration / w**2
+    gen = TrajectoryGenerator(ENV, DT)
+    shaper, tracker = StreamShaper(ENV), StreamTracker(gen)
+    rng = np.random.default_rng(seed)
+    times, y = [], []
+    nominal, now = 0.0, 0.0
+    sent = nominal + rng.uniform(0.0, 0.002)
+    while now < 6.0:
+        while sent <= now + 1e-12:
+            p = np.zeros(6)
+            p[5] = amplitude * math.sin(w * sent)
+            tracker.follow(shaper.update(p, None, sent))
+            nominal += 0.01
+            sent = nominal + rng.uniform(0.0, 0.002)
+        times.append(now)
+        y.append(float(tracker.step(now).pose[5]))
+        now += DT * (2 if rng.random() < 0.04 else 1)
+    t, yaw = np.array(times), np.array(y)
+    gain, lag = response(t, yaw, amplitude * np.sin(w * t), frequency, after=1.0)
+    assert abs(20 * math.log10(gain)) < 1.0, gain
+    assert math.degrees(lag * w) <= 15.0, lag
