@@ -15,9 +15,13 @@ time (``time.monotonic()``): the simulation shows what the real DAQ would. Witho
 (lockstep runs, no watchdog) the loop's output alone decides.
 
 Each sample is stamped with the plant's own sample clock (``stamp`` = the clock at start +
-plant time), as a real DAQ stamps its frames: the plant advances one period per write, so two
-samples are always one period of motion apart, whatever the wall clock did between the writes
-(a stall must not look like a leg moving at many m/s). The dead-man runs on the wall clock.
+plant time), as a real DAQ stamps its frames, so two samples are always as far apart in
+stamp as in motion, whatever the wall clock did between the writes (a stall must not look
+like a leg moving at many m/s). The plant keeps to the caller's clock as a real one keeps to
+time: a write that comes more than one period after the last (the loop skipped deadlines)
+advances it by the periods missed too, the outputs held over them as the valves hold them,
+up to ``CATCH_UP`` periods; a longer stall leaves the plant's clock behind by the rest. The
+dead-man runs on the wall clock.
 """
 
 from __future__ import annotations
@@ -37,6 +41,9 @@ from safety.shm import slot_name
 
 class SimDriver(Driver, FaultInjector):
     """The simulated hydraulic plant behind the driver interface."""
+
+    #: at most this many periods the caller's clock ran ahead are caught up in one write
+    CATCH_UP = 4
 
     name = "sim"
 
@@ -128,10 +135,16 @@ class SimDriver(Driver, FaultInjector):
         return self._inputs
 
     def write(self, outputs: DriverOutputs) -> None:
-        """Advance the plant by one period with these outputs."""
+        """Advance the plant by one period with these outputs, and by the periods missed
+        since the last write (at most ``CATCH_UP``) with them held (module docstring)."""
         now = self._clock()
-        if self._last_write is not None and not (now - self._last_write <= self.deadman_timeout):
-            self.deadman_dropped = True
+        periods = 1
+        if self._last_write is not None:
+            since = now - self._last_write
+            if not (since <= self.deadman_timeout):
+                self.deadman_dropped = True
+            if since > 1.5 * self.period:
+                periods += min(int(since / self.period + 0.5) - 1, self.CATCH_UP)
         self._last_write = now
         if not outputs.isolation:
             self.deadman_dropped = False
@@ -144,9 +157,10 @@ class SimDriver(Driver, FaultInjector):
                 self.deadman_dropped = self._enable_seen
                 isolation = False
         self._inputs.isolation_feedback = isolation
-        readings = self.plant.step(
-            outputs.spool_command, isolation, self.period, shutdown=outputs.power_unit_shutdown
-        )
+        for _ in range(periods):
+            readings = self.plant.step(
+                outputs.spool_command, isolation, self.period, shutdown=outputs.power_unit_shutdown
+            )
         self._fill(readings)
 
     def enable_sink(self) -> tuple[str, dict[str, Any]]:
@@ -164,7 +178,7 @@ class SimDriver(Driver, FaultInjector):
         return "shm", {"name": self._enable.name}
 
     def close(self) -> None:
-        """Write the safe outputs (isolation off, spools 0: one plant period) once, then
+        """Write the safe outputs (isolation off, spools 0) once, then
         release the enable slot; idempotent."""
         if not self._closed:
             self._closed = True

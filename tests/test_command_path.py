@@ -39,10 +39,13 @@ def stream(
     delay: float = 0.0003,
     jitter: float = 0.001,
     seed: int = 0,
+    skip: float = 0.0,
 ) -> tuple[Array, Array, Array, Array]:
     """Engage, then stream ``path(t) -> (pose, velocity)`` on ``axis`` for ``seconds``; returns
     the times from the stream's start, the command at those times, the setpoint and the
-    measured pose on that axis (one row per cycle)."""
+    measured pose on that axis (one row per cycle). ``skip``: the fraction of cycles after
+    which the loop's clock skips a deadline (the next cycle comes two periods later, told
+    that the last one overran), at random."""
     ls = Lockstep(CONFIG, seed=seed)
     assert ls.engage(30.0)
     rng = np.random.default_rng(seed)
@@ -63,7 +66,10 @@ def stream(
         while pending and pending[0][0] <= now + 1e-12:
             _, sent, sample, sample_velocity = pending.pop(0)
             ls.controller.command(sample, sample_velocity, now, sent)
-        ls.step(None, record=False)
+        skipped = skip > 0.0 and rng.random() < skip
+        ls.step(None, record=False, overran=skipped)
+        if skipped:
+            ls.t += ls.period
         t.append(now - start)
         command.append(path(now - start)[0])
         setpoint.append(float(ls.controller.state.setpoint[axis]))
@@ -156,3 +162,15 @@ def test_a_stream_off_the_setpoint_is_taken_up_without_overshoot(
     assert setpoint.min() >= min(command.min(), 0.0) - margin
     gain, lag = gain_and_lag(t, setpoint, command, frequency, after=1.0, periods=4)
     assert abs(gain) <= 1.0 and abs(lag) <= 15.0, (gain, lag)
+
+
+def test_a_sine_at_the_speed_limit_is_followed_with_a_fifth_of_the_deadlines_skipped() -> None:
+    """Heave at 0.5 Hz and V/w (1 m/s at its peak), streamed at 100 Hz with velocity, the
+    loop's clock skipping a deadline after 22 % of the cycles: engaged throughout (no trip),
+    and over two whole periods after 1 s the measured pose is within 0.5 dB and 10 degrees of
+    the command."""
+    amplitude = CONFIG.envelope.velocity / (2 * math.pi * 0.5)
+    t, command, _, measured = stream(2, sine(amplitude, 0.5), 5.2, skip=0.22, seed=1)
+    gain, lag = gain_and_lag(t, measured, command, 0.5, after=1.0, periods=2)
+    assert abs(gain) < 0.5, gain
+    assert abs(lag) < 10.0, lag

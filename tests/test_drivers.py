@@ -65,6 +65,35 @@ def test_dead_man_drops_isolation_until_rearmed() -> None:
     assert driver.read().isolation_feedback
 
 
+def test_the_plant_keeps_to_the_clock_after_skipped_deadlines() -> None:
+    """Writes at 1, 2, 4 and 24 ms on the driver's clock: the stamps (the plant's sample
+    clock) advance 1, 1, 2 periods, then 1 + CATCH_UP for the 20 ms stall; a plant written
+    at 1 and 2 ms then held the same outputs for two single periods is where the skipped
+    write left the first one."""
+    period = 1.0 / CONFIG.loop.rate_hz
+    clock = Clock()
+    driver = SimDriver(CONFIG, seed=5, clock=clock)
+    twin_clock = Clock()
+    twin = SimDriver(CONFIG, seed=5, clock=twin_clock)
+    out = DriverOutputs(isolation=True)
+    out.spool_command[:] = 0.2
+    stamps = []
+    for t in (0.001, 0.002, 0.004):
+        clock.t = t
+        driver.write(out)
+        stamps.append(driver.read().stamp)
+    for t in (0.001, 0.002, 0.003, 0.004):
+        twin_clock.t = t
+        twin.write(out)
+    assert np.diff(stamps) == pytest.approx([period, 2 * period])
+    assert twin.read().stamp == pytest.approx(stamps[-1])
+    assert driver.read().actuator_lengths == pytest.approx(twin.read().actuator_lengths, abs=1e-9)
+    assert driver.plant.t == pytest.approx(twin.plant.t)
+    clock.t = 0.024
+    driver.write(out)
+    assert driver.read().stamp - stamps[-1] == pytest.approx((1 + SimDriver.CATCH_UP) * period)
+
+
 def test_fault_injection_by_name_with_clear_errors() -> None:
     driver = SimDriver(CONFIG, seed=5)
     injected = driver.inject_fault("transducer_stuck", {"actuator": 2})
