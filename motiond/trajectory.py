@@ -1104,10 +1104,6 @@ class StreamTracker:
     * *boxed*: a shaping plan that would leave the envelope box (ruckig's community edition
       ignores position limits) is replaced by the :class:`TrajectoryGenerator`, which stops
       inside the box at the reference's clipped pose; shaping resumes once it is at rest.
-      The same when the plan has shaped a moving stream for ``ORBIT`` s since the law
-      lost it, without the law taking it up again (measured: with poses alone at the acceleration limit and jittered stamps,
-      one saturated cycle of the law left the plan circling the stream at 2.4 times its
-      excursion, 140 degrees behind); from rest the stream is taken up anew (fade-in or plan).
 
     ``step(now)`` returns the generator's :class:`TrajectorySample` (reused) in every case.
     """
@@ -1126,9 +1122,6 @@ class StreamTracker:
     #: at most this many periods the loop skipped are stepped before the current one
     #: (:meth:`step`); a longer stall leaves the setpoint behind by the rest
     CATCH_UP = 4
-    #: s of shaping a moving stream without taking it up (the plan circling it) before the
-    #: generator stops inside the box and the stream is faded into from rest
-    ORBIT = 0.05
     #: the shaping plan's attempts (see :meth:`_shape`): horizon in multiples of ``horizon``,
     #: and whether the target carries the reference's acceleration
     ATTEMPTS = ((1.0, True), (2.5, True))
@@ -1159,7 +1152,6 @@ class StreamTracker:
         "_ref_v",
         "_sample",
         "_samples",
-        "_shaping_since",
         "_stream",
         "_tracking",
         "_u",
@@ -1168,7 +1160,6 @@ class StreamTracker:
         "fade",
         "hold",
         "horizon",
-        "orbit_stops",
         "shaped_cycles",
         "tracked_cycles",
     )
@@ -1212,8 +1203,6 @@ class StreamTracker:
         self._fade_pending = False
         self._samples = 0  # of the stream being followed
         self._last_now = math.nan  # the last step's time
-        self._shaping_since = math.nan  # when the current run of shaping a moving stream began
-        self.orbit_stops = 0  # times the plan circled a moving stream (ORBIT)
         self._otg = ruckig.Ruckig(AXES, generator.period)
         self._inp = ruckig.InputParameter(AXES)
         self._inp.max_jerk = list(generator._jerk)
@@ -1438,9 +1427,7 @@ class StreamTracker:
         # there and end at now (plus the generator's lead, if any)
         at = now - gen.period + gen.lead
         self._reference(at)
-        was_tracking = self._tracking
         if self._track():
-            self._shaping_since = math.nan
             if self._samples >= 3:  # the hold has all its derivatives: the stream is taken up
                 self._fade_pending = False
             return s
@@ -1460,19 +1447,6 @@ class StreamTracker:
             # else the plan takes the stream itself (a fade would stop and turn it back)
         self._tracking = False
         self.shaped_cycles += 1
-        if self._stream.step or not float(np.abs(self._ref_v).max()) > 1e-6:
-            self._shaping_since = math.nan
-        elif self._shaping_since != self._shaping_since:  # not in a run of shaping yet
-            if was_tracking:  # fell out of tracking (a stream's take-up is the plan's own)
-                self._shaping_since = at
-        elif at - self._shaping_since > self.ORBIT and self._fade_start != self._fade_start:
-            self._shaping_since = math.nan  # the plan has not caught the stream: fade into it
-            self.orbit_stops += 1
-            self._boxed = True
-            gen.reset(s.pose.copy(), s.velocity.copy(), s.acceleration.copy())
-            gen.set_target(self._ref_p.copy())
-            self._fade_pending = True
-            return gen.step()
         if self._shape(at):
             return s
         # the shaping plan would leave the box (or failed): the generator stops inside it
