@@ -214,8 +214,8 @@ def test_sigkill_of_the_daq_trips_within_three_missed_frames(tmp_path: Path) -> 
                     reset_until_ok(c, 10.0)
                 events.clear()
                 time.sleep(0.1)
-                if any(e.get("kind") == "trip" for e in events):  # a stall tripped it: again
-                    continue
+                if mode_of(c) == "fault" or any(e.get("kind") == "trip" for e in events):
+                    continue  # a stall tripped it (its event may have come before the clear)
                 os.kill(b.daq.pid, signal.SIGKILL)
                 b.daq.wait(timeout=10)
                 wait_for(lambda: any(e.get("kind") == "trip" for e in events), 5.0, "a trip")

@@ -115,7 +115,8 @@ def lengths_at(cap: Capture, t0: float, t1: float) -> list[list[float]]:
 def streamed(c: Client, cap: Capture, attempts: int = 4) -> Iterator[None]:
     """Engage, stream :data:`POSE` until the platform is there and the bus shows the valves
     energised; the stream runs until the block ends. A trip on the way (this VM stalls past
-    the widened profile at times) is reset and the whole taken again, at most ``attempts``."""
+    the widened profile at times), or a hold or park (the stream paused past its staleness), is
+    reset and the whole taken again, at most ``attempts``."""
     last = ""
     for _ in range(attempts):
         # a previous row's park (or a lost client's) ends first: engage from safe or fault
@@ -135,6 +136,8 @@ def streamed(c: Client, cap: Capture, attempts: int = 4) -> Iterator[None]:
                     return False
                 if status["mode"] == "fault":
                     raise _TrippedError(str(status["trips"]))
+                if status["mode"] in ("holding", "parking"):  # the stream paused past its
+                    raise _TrippedError(f"mode {status['mode']}")  # staleness on the VM
                 pose = status["pose"]
                 return all(abs(p - q) < 0.003 for p, q in zip(pose, POSE, strict=True))
 
