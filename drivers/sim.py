@@ -35,6 +35,7 @@ import numpy as np
 
 from drivers.base import Driver, DriverInputs, DriverOutputs, FaultInjector
 from motiond.config import Config
+from motiond.loop import missed_periods
 from safety.enable import ShmEnableSource
 from safety.shm import slot_name
 
@@ -143,8 +144,7 @@ class SimDriver(Driver, FaultInjector):
             since = now - self._last_write
             if not (since <= self.deadman_timeout):
                 self.deadman_dropped = True
-            if since > 1.5 * self.period:
-                periods += min(int(since / self.period + 0.5) - 1, self.CATCH_UP)
+            periods += missed_periods(since, self.period, self.CATCH_UP)
         self._last_write = now
         if not outputs.isolation:
             self.deadman_dropped = False

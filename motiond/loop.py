@@ -150,6 +150,15 @@ class RealtimeSetup:
             self._dma_fd = None
 
 
+def missed_periods(since: float, period: float, cap: int) -> int:
+    """Deadlines skipped between two cycles ``since`` s apart (``period`` s each; 0 up to 1.5
+    periods, or for a NaN), at most ``cap``: what :func:`run_fixed_rate` skipped, for a
+    component that advances one period per call and catches up."""
+    if not since > 1.5 * period:
+        return 0
+    return min(int(since / period + 0.5) - 1, cap)
+
+
 def run_fixed_rate(
     cycle: Callable[[float, bool], float | None],
     period: float,

@@ -41,6 +41,7 @@ import ruckig
 from numpy.typing import ArrayLike, NDArray
 
 from motiond.config.schema import EnvelopeConfig
+from motiond.loop import missed_periods
 
 Array = NDArray[np.float64]
 
@@ -1403,20 +1404,16 @@ class StreamTracker:
             self._last_now = math.nan
             return self._gen.step()
         period = self._gen.period
-        missed = 0
-        since = now - self._last_now  # NaN (never stepped): none missed
-        if since > 1.5 * period:
-            missed = min(int(since / period + 0.5) - 1, self.CATCH_UP)
+        # NaN (never stepped): none missed
+        missed = missed_periods(now - self._last_now, period, self.CATCH_UP)
         self._last_now = now
         for k in range(missed, 0, -1):
             self._step_at(now - k * period)
         return self._step_at(now)
 
     def _step_at(self, now: float) -> TrajectorySample:
-        """One period of :meth:`step`, ending at ``now``."""
+        """One period of :meth:`step`, ending at ``now`` (a stream is being followed)."""
         gen, s = self._gen, self._sample
-        if not self._have:
-            return gen.step()
         if self._boxed:
             self.boxed_cycles += 1
             out = gen.step()
