@@ -70,18 +70,28 @@ _RUCKIG_SYNC: dict[Sync, Any] = {
 }
 
 
-def braking_distance(speed: float, acceleration: float, jerk: float) -> float:
-    """Distance (m or rad) to brake from ``speed`` at zero acceleration to rest at zero acceleration.
+def braking_distance(
+    speed: float, acceleration: float, jerk: float, start_acceleration: float = 0.0
+) -> float:
+    """Distance (m or rad) to brake from ``speed`` to rest at zero acceleration.
 
     Time-optimal jerk-limited profile: the acceleration ramps at ``jerk`` to at most
     ``acceleration`` and back; the velocity curve is point-symmetric, so the distance is the
     mean speed ``v / 2`` times the braking time, ``2 sqrt(v/j)`` (triangular acceleration,
-    ``v <= a^2/j``) or ``a/j + v/a`` (trapezoidal).
+    ``v <= a^2/j``) or ``a/j + v/a`` (trapezoidal). A ``start_acceleration`` ``a0`` (same
+    frame as ``speed``) that still speeds the motion up is ramped to zero first: ``t = a0/j``,
+    ``v t + a0^3 / (3 j^2)`` on the way, the speed ``a0^2 / (2 j)`` higher after it. One that
+    already slows it is ignored (the distance is then an upper bound).
     """
     v = abs(speed)
+    a0 = math.copysign(start_acceleration, speed) if speed else abs(start_acceleration)
+    ramp = 0.0
+    if a0 > 0.0:
+        ramp = v * a0 / jerk + a0**3 / (3.0 * jerk * jerk)
+        v += a0 * a0 / (2.0 * jerk)
     if v * jerk <= acceleration * acceleration:
-        return v * math.sqrt(v / jerk)
-    return v * v / (2.0 * acceleration) + v * acceleration / (2.0 * jerk)
+        return ramp + v * math.sqrt(v / jerk)
+    return ramp + v * v / (2.0 * acceleration) + v * acceleration / (2.0 * jerk)
 
 
 def safe_speed(distance: float, acceleration: float, jerk: float) -> float:
@@ -574,6 +584,10 @@ class TrajectoryGenerator:
 
         Ruckig's position extrema are in the axis's frame; over the plan's duration the frame
         drifts by at most ``drift * duration``, which widens them (exact for frames at rest).
+        A state beyond the plan's velocity or acceleration limits (a limit cut mid-move, e.g.
+        to park) is braked first, and ruckig's extrema do not reach where that brake ends (a
+        stop at 1.005 m reported as 0.996): such an axis is checked by its own stop point,
+        :func:`braking_distance` at the plan's acceleration from the current state.
         """
         trajectory = self._output.trajectory
         if self._plan_sync is Sync.INDEPENDENT:
@@ -582,11 +596,23 @@ class TrajectoryGenerator:
             ends = [trajectory.duration] * AXES
         low, high = self._low, self._high
         origin, drift = self._origin.tolist(), self._drift.tolist()
+        inp = self._input
+        position, speed = inp.current_position, inp.current_velocity
+        start_acceleration = inp.current_acceleration
         bad = []
         for i, bound in enumerate(trajectory.position_extrema):
             u = drift[i]
             lowest = origin[i] + bound.min + min(u, 0.0) * ends[i]
             highest = origin[i] + bound.max + max(u, 0.0) * ends[i]
+            v, a0, limit = speed[i], start_acceleration[i], self._plan_acceleration[i]
+            if (
+                not self._plan_min_velocity[i] <= v <= self._plan_max_velocity[i]
+                or not abs(a0) <= limit
+            ):  # ruckig brakes first, at the plan's limits; its extrema miss where that ends
+                world = v + u
+                d = braking_distance(world, limit, self._jerk[i], a0)
+                stop = position[i] + origin[i] + math.copysign(d, world)
+                lowest, highest = min(lowest, stop), max(highest, stop)
             if lowest < low[i] - ENVELOPE_TOLERANCE or highest > high[i] + ENVELOPE_TOLERANCE:
                 bad.append(i)
         return bad

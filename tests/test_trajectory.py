@@ -720,6 +720,23 @@ def test_limit_changes_mid_move_never_leave_the_envelope(
     assert_within_limits(out["pose"], DT)  # the full Table 1.2 limits: what braking uses
 
 
+def test_park_limits_cut_while_racing_toward_a_face_brake_inside_the_box() -> None:
+    """y at 0.63 m/s and 0.61 m from its +1 m face when the limits drop to park's (0.1 m/s,
+    0.5 m/s^2) and the target to 0: the pose stays inside the box and within the full
+    Table 1.2 limits (hypothesis found this: the park limits alone stop y at 1.005 m)."""
+    gen = TrajectoryGenerator(ENV, DT)
+    gen.reset(np.array([0.0, -0.9375, 0.0, 0.0, 0.0, BOX[5]]))
+    gen.set_target(np.array([0.0, 0.953125, 0.0, 0.0, 0.0, -1.0]) * BOX)
+    first = run(gen, 2500)
+    assert first["velocity"][-1][1] > 0.6  # still racing toward +y
+    gen.set_target(np.array([0.0, 0.0, 0.0, 0.0, 0.0, -1.0]) * BOX)
+    gen.set_limits_park(0.1, 0.5)
+    then = run(gen, 2500)
+    poses = np.vstack([first["pose"], then["pose"]])
+    assert np.all(np.abs(poses) <= BOX + 1e-9)
+    assert_within_limits(poses, DT)
+
+
 streams = st.lists(st.floats(-1.5, 1.5), min_size=6, max_size=6).map(
     lambda xs: np.array([x if abs(x) >= 0.2 else 0.0 for x in xs]) * VMAX  # coasts <= 16 s
 )
