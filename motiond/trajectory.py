@@ -80,11 +80,12 @@ def braking_distance(
     mean speed ``v / 2`` times the braking time, ``2 sqrt(v/j)`` (triangular acceleration,
     ``v <= a^2/j``) or ``a/j + v/a`` (trapezoidal). A ``start_acceleration`` ``a0`` (same
     frame as ``speed``) that still speeds the motion up is ramped to zero first: ``t = a0/j``,
-    ``v t + a0^3 / (3 j^2)`` on the way, the speed ``a0^2 / (2 j)`` higher after it. One that
-    already slows it is ignored (the distance is then an upper bound).
+    ``v t + a0^3 / (3 j^2)`` on the way, the speed ``a0^2 / (2 j)`` higher after it (from rest
+    the motion is ``a0``'s way). One that already slows it is ignored (an upper bound then).
     """
-    v = abs(speed)
-    a0 = math.copysign(start_acceleration, speed) if speed else abs(start_acceleration)
+    v, a0 = abs(speed), start_acceleration  # a0 along the motion
+    if speed < 0.0 or (speed == 0.0 and a0 < 0.0):
+        a0 = -a0
     ramp = 0.0
     if a0 > 0.0:
         ramp = v * a0 / jerk + a0**3 / (3.0 * jerk * jerk)
@@ -611,7 +612,7 @@ class TrajectoryGenerator:
             ):  # ruckig brakes first, at the plan's limits; its extrema miss where that ends
                 world = v + u
                 d = braking_distance(world, limit, self._jerk[i], a0)
-                stop = position[i] + origin[i] + math.copysign(d, world)
+                stop = position[i] + origin[i] + math.copysign(d, world if world else a0)
                 lowest, highest = min(lowest, stop), max(highest, stop)
             if lowest < low[i] - ENVELOPE_TOLERANCE or highest > high[i] + ENVELOPE_TOLERANCE:
                 bad.append(i)

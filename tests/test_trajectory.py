@@ -149,20 +149,38 @@ def rise_time(t: Array, x: Array, final: float) -> float:
 
 
 @pytest.mark.parametrize(
-    ("speed", "acceleration", "jerk"),
-    [(0.05, 9.8, 50.0), (0.3, 9.8, 50.0), (1.0, 9.8, 50.0), (2.5, 9.8, 50.0), (0.5, 6.98, 17.45)],
+    ("speed", "acceleration", "jerk", "start"),
+    [
+        (0.05, 9.8, 50.0, 0.0),
+        (0.3, 9.8, 50.0, 0.0),
+        (1.0, 9.8, 50.0, 0.0),
+        (2.5, 9.8, 50.0, 0.0),
+        (0.5, 6.98, 17.45, 0.0),
+        (0.63, 0.5, 500.0, 3.0),  # still speeding up, beyond the acceleration limit
+        (0.3, 9.8, 500.0, 4.0),
+        (-0.4, 9.8, 500.0, -9.8),
+        (0.3, 9.8, 500.0, -5.0),  # already slowing down: an upper bound
+    ],
 )
-def test_braking_distance_is_ruckigs_brake(speed: float, acceleration: float, jerk: float) -> None:
+def test_braking_distance_is_ruckigs_brake(
+    speed: float, acceleration: float, jerk: float, start: float
+) -> None:
     otg = ruckig.Ruckig(1)
     inp = ruckig.InputParameter(1)
     inp.control_interface = ruckig.ControlInterface.Velocity
     inp.current_position, inp.current_velocity, inp.target_velocity = [0.0], [speed], [0.0]
+    inp.current_acceleration = [start]
     inp.max_velocity, inp.max_acceleration, inp.max_jerk = [10.0], [acceleration], [jerk]
     trajectory = ruckig.Trajectory(1)
     otg.calculate(inp, trajectory)
-    stop = trajectory.at_time(trajectory.duration)[0][0]
-    assert braking_distance(speed, acceleration, jerk) == pytest.approx(stop, rel=1e-9)
-    assert safe_speed(stop, acceleration, jerk) == pytest.approx(speed, rel=1e-9)
+    stop = abs(trajectory.at_time(trajectory.duration)[0][0])
+    distance = braking_distance(speed, acceleration, jerk, start)
+    if start * speed >= 0.0:
+        assert distance == pytest.approx(stop, rel=1e-9)
+    else:
+        assert stop <= distance
+    if start == 0.0:
+        assert safe_speed(stop, acceleration, jerk) == pytest.approx(abs(speed), rel=1e-9)
 
 
 # --- point-to-point moves ------------------------------------------------------------------
