@@ -1180,6 +1180,7 @@ class StreamTracker:
         "_ref_v",
         "_sample",
         "_samples",
+        "_speeds",
         "_stream",
         "_tracking",
         "_u",
@@ -1225,6 +1226,7 @@ class StreamTracker:
         self._alim = np.array(generator._acceleration_limit)
         self._feedback = np.zeros(AXES)
         self._work = np.zeros(AXES)
+        self._speeds = [0.0] * AXES  # the next sample's speeds after the acceleration's ramp
         self._fade_from = np.zeros(AXES)
         self._fade_start = math.nan  # no fade in progress
         self._fade_time = 0.0
@@ -1596,23 +1598,19 @@ class StreamTracker:
         w += s.velocity  # next velocity (the acceleration is linear over the period)
         vlim, jerk = gen._velocity_limit, gen._jerk
         vlist = w.tolist()
+        speeds = self._speeds
         for i in range(AXES):  # the speed once the acceleration has ramped to 0: |v| + a^2/2J
             v, acc = vlist[i], alist[i]
-            speed = abs(v) + (0.5 * acc * acc / jerk[i] if acc * v > 0.0 else 0.0)
+            speed = speeds[i] = abs(v) + (0.5 * acc * acc / jerk[i] if acc * v > 0.0 else 0.0)
             if not (speed <= vlim[i]):
                 return False
         # next pose: p + v dt + a dt^2/2 + u dt^3/6
         plist = (s.pose + dt * (s.velocity + dt * (0.5 * s.acceleration + (dt / 6.0) * u))).tolist()
         high = gen._high
-        for i in range(AXES):
+        for i in range(AXES):  # the stop (after the ramp of the acceleration to 0) in the box
             v, acc = vlist[i], alist[i]
             room = (high[i] - plist[i]) if v >= 0.0 else (high[i] + plist[i])  # to the face ahead
-            speed, extra = abs(v), 0.0
-            if acc * v > 0.0:  # still accelerating toward it: the ramp of the acceleration to 0
-                ramp = abs(acc) / jerk[i]
-                speed += 0.5 * acc * acc / jerk[i]
-                extra = (abs(v) + acc * acc / (3.0 * jerk[i])) * ramp
-            if braking_distance(speed, alim[i], jerk[i]) + extra + speed * dt > room:
+            if braking_distance(v, alim[i], jerk[i], acc if v else 0.0) + speeds[i] * dt > room:
                 return False
         s.pose[:] = plist
         s.velocity[:] = w
