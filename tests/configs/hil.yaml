@@ -15,6 +15,11 @@ timing:
   output_timeout: 0.500
 limits:
   transducer_stale_cycles: 500
+park:                             # FASTER than the default's 0.1 m/s and 0.5 m/s^2, to save
+  speed: 0.3                      # test time: an engage or a park takes 1.9 s instead of 5.2 s,
+  acceleration: 1.5               # and most daemon tests do both. The default's park is run by
+                                  # tests/test_embedded_default.py (the embedded default exactly)
+                                  # and tests/test_stop_and_park.py (lockstep)
 driver:
   name: can
   options:
