@@ -55,6 +55,26 @@ def engage(c: Client, timeout: float = 30.0) -> bool:
     return False
 
 
+def minute(c: Client, last: dict[str, float]) -> str:
+    """The loop since the last call (``last``: the time and overrun count then, updated): the
+    overruns against the deadlines in between, and the compute p50 and period error p99 of
+    the last 10 s (the state's ``loop``)."""
+    try:
+        loop = c.status().get("loop") or {}
+    except ClientError as exc:
+        return f"loop: no status ({str(exc)[:40]})"
+    now, overruns = time.monotonic(), float(loop.get("overruns", 0))
+    deadlines = (now - last.get("t", now)) * float(loop.get("rate_hz", 1000.0))
+    new = overruns - last.get("overruns", 0.0)
+    last["t"], last["overruns"] = now, overruns
+    share = f" ({new / deadlines:.1%})" if deadlines > 0 else ""
+    return (
+        f"overruns {new:.0f} of {deadlines:.0f} deadlines{share}, compute p50 "
+        f"{loop.get('compute_p50_s', 0.0) * 1e6:.0f} us, period error p99 "
+        f"{loop.get('period_error_p99_s', 0.0) * 1e6:.0f} us (last 10 s)"
+    )
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--minutes", type=float, default=10.0, help="minutes streamed")
@@ -84,6 +104,7 @@ def main() -> int:
                 pose = [0.0] * 6
                 velocity = [0.0] * 6
                 last_report = start
+                last_loop: dict[str, float] = {"t": start}
                 while True:
                     now = time.monotonic()
                     if now >= end:
@@ -104,7 +125,7 @@ def main() -> int:
                     if now - last_report > 60.0:
                         last_report = now
                         n = sum(1 for e in events if e.get("kind") == "trip")
-                        print(f"  {t / 60:.1f} min: trips {n}", flush=True)
+                        print(f"  {t / 60:.1f} min: trips {n}, {minute(c, last_loop)}", flush=True)
                     if modes and now - start > 1.0 and int(t * STREAM_RATE) % 100 == 0:
                         try:
                             st = c.status()
