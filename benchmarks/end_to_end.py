@@ -14,7 +14,9 @@ the command, from the client's send time (``time.time()`` at each put) to the st
 ``stamp``, nothing subtracted: least squares ``a sin + b cos + c`` over whole periods after
 ``--settle`` s. Targets: with velocity +-0.5 dB and lag <= 10 deg to 5 Hz; without, +-1 dB and
 lag <= 10 deg to 3 Hz, <= 15 deg at 5 Hz; at 200 % the excursion stays inside the box, never
-past the commanded one, and the lag at 1 Hz <= 45 deg.
+past the commanded one, the lag at 1 Hz <= 45 deg, and the gain above ``MOVED_DB`` (it moves).
+Each verdict names the modes other than ``engaged`` and the commands the daemon rejected
+(a command whose pose or velocity is outside the Table 1.2 envelope is rejected, not shaped).
 
 Beside it, in the same run, the raw-setpoint closed loop (benchmarks/closed_loop.py's
 lockstep machinery: the full controller fed the same sine as raw setpoints every cycle, no
@@ -143,8 +145,13 @@ class Point:
     setpoint_lag_deg: float = math.nan
     peak: float = math.nan  # largest |pose| while fitted (SI)
     modes: list[str] = field(default_factory=list)
+    rejected: int = 0  # reject events while it streamed (the parser's; rate-limited: at least)
     error: str = ""
 
+
+#: dB: beyond the envelope (over 100 %) the gain may fall, but gracefully: a platform that moves
+#: less than a quarter of the command (scaling to the limit alone gives -6 dB at 200 %) fails
+MOVED_DB = -12.0
 
 #: s of the neutral pose at rest streamed after each sine (benchmarks/latency.py's come_to_rest)
 REST = 0.8
@@ -153,6 +160,7 @@ REST = 0.8
 def stream_point(
     c: Client,
     states: list[tuple[float, Array, Array, str]],
+    rejects: list[dict[str, Any]],
     p: Point,
     rate: float,
     with_velocity: bool,
@@ -166,7 +174,7 @@ def stream_point(
     seconds = settle + fitted
     commands: list[tuple[float, float]] = []
     pose, velocity = [0.0] * 6, [0.0] * 6
-    first = len(states)
+    first, rejected_before = len(states), len(rejects)
     t0 = time.time()
     next_t = time.monotonic()
     while True:
@@ -186,6 +194,7 @@ def stream_point(
             next_t = time.monotonic()
     # back to neutral smoothly: a quarter period's ramp would be a step; stream rest
     come_to_rest(c, REST)
+    p.rejected = len(rejects) - rejected_before
     start, end = t0 + settle, t0 + settle + fitted
     cmd = np.array([(t - t0, y) for t, y in commands if start <= t < end])
     rows = [s for s in states[first:] if start <= s[0] < end]
@@ -296,8 +305,10 @@ def run_daemon(
     """One daemon for a (rate, velocity) series of points; returns its summary and trips."""
     d = DaemonProcess(args.config, tmp / f"{name}.log")
     states: list[tuple[float, Array, Array, str]] = []
+    rejects: list[dict[str, Any]] = []
     try:
         with Client(d.endpoint) as c:
+            c.subscribe_events(lambda e: rejects.append(e) if e.get("kind") == "reject" else None)
             c.subscribe_state(
                 lambda s: states.append(
                     (
@@ -316,7 +327,9 @@ def run_daemon(
                         if not wait_engaged(c, name):
                             p.error = "not engaged"
                             continue
-                    stream_point(c, states, p, rate, with_velocity, args.periods, args.settle)
+                    stream_point(
+                        c, states, rejects, p, rate, with_velocity, args.periods, args.settle
+                    )
                 except Exception as exc:  # the daemon stopped answering: report, go on
                     p.error = f"{type(exc).__name__}: {exc}"
                 print(f"  {row(p, rate, with_velocity, {})}", flush=True)
@@ -346,15 +359,22 @@ def row(
 
 def judge(p: Point, with_velocity: bool) -> str:
     """PASS / FAIL against the targets of the module docstring."""
-    if p.level > 100:  # inside the box, never past the command, <= 45 deg at 1 Hz
-        ok = p.peak <= min(p.amplitude * 1.001, p.box) and (p.frequency != 1.0 or p.lag_deg <= 45.0)
-        return "PASS" if ok else "FAIL"
+    notes = ("" if p.modes == ["engaged"] else f" (modes {p.modes})") + (
+        f" ({p.rejected} commands rejected)" if p.rejected else ""
+    )
+    if p.level > 100:  # inside the box, never past the command, <= 45 deg at 1 Hz, and moving
+        ok = (
+            p.gain_db >= MOVED_DB
+            and p.peak <= min(p.amplitude * 1.001, p.box)
+            and (p.frequency != 1.0 or p.lag_deg <= 45.0)
+        )
+        return ("PASS" if ok else "FAIL") + notes
     if with_velocity:
         ok = abs(p.gain_db) <= 0.5 and p.lag_deg <= 10.0
     else:
         lag_limit = 10.0 if p.frequency <= 3.0 else 15.0
         ok = abs(p.gain_db) <= 1.0 and p.lag_deg <= lag_limit
-    return ("PASS" if ok else "FAIL") + ("" if p.modes == ["engaged"] else f" (modes {p.modes})")
+    return ("PASS" if ok else "FAIL") + notes
 
 
 def main() -> int:
@@ -434,6 +454,9 @@ def main() -> int:
                     for f in freqs
                     for lv in levels
                 ]
+                # the points beyond the envelope last: the shaper's scale of one returns to 1
+                # with its release (2 s), which would still lower the next point's gain
+                points.sort(key=lambda p: p.level > 100)
                 name = f"r{rate:g}{'v' if with_velocity else 'p'}"
                 if args.lockstep:
                     print(
