@@ -30,7 +30,8 @@ def compile_kernel(
         name
     ) in helpers:  # a helper imported from a module that compiled it already: re-jit its source
         namespace[name] = jit(getattr(namespace[name], "py_func", namespace[name]))
-    kernel: Callable[..., Any] = jit(namespace[main])
+    main_function = namespace[main]  # a helper of another kernel may have been jitted already
+    kernel: Callable[..., Any] = jit(getattr(main_function, "py_func", main_function))
     return kernel
 
 

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drivers.base import DriverInputs, DriverOutputs
+from motiond._jit import KernelLoader
 from motiond.config.schema import Config
 from motiond.control import ValveLaw
 from motiond.edge.authority import Authority
@@ -41,6 +42,7 @@ from motiond.trajectory import (
     TrajectoryGenerator,
     braking_distance,
 )
+from safety import _legs
 from safety.modes import Mode, ModeMachine, Transition
 from safety.rules import InputMonitor, Reaction, SafetyLimits, Trip
 from safety.watchdog import WatchdogStatus
@@ -103,6 +105,17 @@ def safety_limits(config: Config) -> SafetyLimits:
 def check_every(period: float, budget: float = CHECK_BUDGET) -> int:
     """Cycles between two runs of a check that must run at least every ``budget`` s."""
     return max(1, int(budget / period + 1e-9))
+
+
+#: the per-leg safety rules (:mod:`safety._legs`) compiled for the loop (plain without numba)
+_LEG_KERNELS = tuple(
+    KernelLoader(vars(_legs), (), f"{name}_kernel") for name in _legs.LegKernels._fields
+)
+
+
+def load_leg_kernels() -> _legs.LegKernels:
+    """The compiled :class:`safety._legs.LegKernels` (compiled on the first call)."""
+    return _legs.LegKernels(*(load() for load in _LEG_KERNELS))
 
 
 @dataclass(slots=True)
@@ -182,7 +195,7 @@ class Controller:
         self.workspace = config.workspace_limits()
         self.fk = ForwardKinematics(self.geometry)
         self.estimator = VelocityEstimator()
-        self.monitor = InputMonitor(safety_limits(config), self.period)
+        self.monitor = InputMonitor(safety_limits(config), self.period, load_leg_kernels())
         self.condition_every = check_every(self.period)
         self.modes = ModeMachine()
         self.trajectory = TrajectoryGenerator(config.envelope, self.period)

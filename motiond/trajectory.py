@@ -40,6 +40,8 @@ import numpy as np
 import ruckig
 from numpy.typing import ArrayLike, NDArray
 
+from motiond import _tracking
+from motiond._tracking import braking_distance as braking_distance  # the module's own
 from motiond.config.schema import EnvelopeConfig
 from motiond.loop import missed_periods
 
@@ -68,31 +70,6 @@ _RUCKIG_SYNC: dict[Sync, Any] = {
     Sync.TIME: ruckig.Synchronization.Time,
     Sync.PHASE: ruckig.Synchronization.Phase,
 }
-
-
-def braking_distance(
-    speed: float, acceleration: float, jerk: float, start_acceleration: float = 0.0
-) -> float:
-    """Distance (m or rad) to brake from ``speed`` to rest at zero acceleration.
-
-    Time-optimal jerk-limited profile: the acceleration ramps at ``jerk`` to at most
-    ``acceleration`` and back; the velocity curve is point-symmetric, so the distance is the
-    mean speed ``v / 2`` times the braking time, ``2 sqrt(v/j)`` (triangular acceleration,
-    ``v <= a^2/j``) or ``a/j + v/a`` (trapezoidal). A ``start_acceleration`` ``a0`` (same
-    frame as ``speed``) that still speeds the motion up is ramped to zero first: ``t = a0/j``,
-    ``v t + a0^3 / (3 j^2)`` on the way, the speed ``a0^2 / (2 j)`` higher after it (from rest
-    the motion is ``a0``'s way). One that already slows it is ignored (an upper bound then).
-    """
-    v, a0 = abs(speed), start_acceleration  # a0 along the motion
-    if speed < 0.0 or (speed == 0.0 and a0 < 0.0):
-        a0 = -a0
-    ramp = 0.0
-    if a0 > 0.0:
-        ramp = v * a0 / jerk + a0**3 / (3.0 * jerk * jerk)
-        v += a0 * a0 / (2.0 * jerk)
-    if v * jerk <= acceleration * acceleration:
-        return ramp + v * math.sqrt(v / jerk)
-    return ramp + v * v / (2.0 * acceleration) + v * acceleration / (2.0 * jerk)
 
 
 def safe_speed(distance: float, acceleration: float, jerk: float) -> float:
@@ -187,6 +164,7 @@ class TrajectoryGenerator:
         "_high_array",
         "_input",
         "_jerk",
+        "_limits",
         "_low",
         "_low_array",
         "_margin_deadline",
@@ -241,6 +219,10 @@ class TrajectoryGenerator:
         self._jerk = [e.jerk] * 3 + [e.angular_jerk] * 3
         self._velocity_limit = list(self._full_velocity)
         self._acceleration_limit = list(self._full_acceleration)
+        #: the limits in force as one array for the compiled kernels (rows: motiond._tracking)
+        self._limits = np.array(
+            [self._jerk, self._acceleration_limit, self._velocity_limit, self._high]
+        )
         # the user's target: a point moving on a line, _target_age seconds after it was set
         self._target_pose = [0.0] * AXES
         self._target_velocity = [0.0] * AXES
@@ -306,7 +288,7 @@ class TrajectoryGenerator:
             raise ValueError(f"scale must be in (0, 1], got {scale}")
         self._velocity_limit = [x * scale for x in self._full_velocity]
         self._acceleration_limit = [x * scale for x in self._full_acceleration]
-        self._plan_user_target()
+        self._limits_changed()
 
     def set_limits_park(self, speed: float, acceleration: float) -> None:
         """Parking limits (docs/parameters.md): translations at ``speed`` (m/s) and ``acceleration`` (m/s^2).
@@ -323,6 +305,11 @@ class TrajectoryGenerator:
         acceleration_fraction = min(acceleration / self._full_acceleration[0], 1.0)
         self._velocity_limit = [x * speed_fraction for x in self._full_velocity]
         self._acceleration_limit = [x * acceleration_fraction for x in self._full_acceleration]
+        self._limits_changed()
+
+    def _limits_changed(self) -> None:
+        self._limits[_tracking.ACCELERATION] = self._acceleration_limit
+        self._limits[_tracking.VELOCITY] = self._velocity_limit
         self._plan_user_target()
 
     # --- inputs ------------------------------------------------------------------------------
@@ -1155,33 +1142,31 @@ class StreamTracker:
     ATTEMPTS = ((1.0, True), (2.5, True))
 
     __slots__ = (
-        "_a",
-        "_alim",
         "_boxed",
-        "_e",
         "_fade_from",
         "_fade_pending",
         "_fade_start",
         "_fade_time",
-        "_feedback",
+        "_gains",
         "_gen",
         "_have",
+        "_hold_kernel",
         "_inp",
-        "_jerk",
-        "_k1",
-        "_k2",
-        "_k3",
         "_last_now",
         "_otg",
         "_out",
+        "_ref",
         "_ref_a",
         "_ref_j",
         "_ref_p",
         "_ref_v",
         "_sample",
         "_samples",
-        "_speeds",
+        "_slowers",
         "_stream",
+        "_stream_rows",
+        "_track_kernel",
+        "_track_work",
         "_tracking",
         "_u",
         "_work",
@@ -1201,32 +1186,36 @@ class StreamTracker:
         hold: float = 0.06,
         horizon: float = 0.02,
         fade: float = 1.0,
+        compiled: bool = True,
     ) -> None:
+        """``compiled``: the hold and the law as numba kernels (:mod:`motiond._tracking`)."""
         if not (bandwidth > 0.0 and hold >= 0.0 and horizon > 0.0 and fade > 0.0):
             raise ValueError("need bandwidth > 0 (1/s), hold >= 0, horizon > 0 and fade > 0 (s)")
         self.fade = fade
         self._gen = generator
         lam = bandwidth
-        self._k1, self._k2, self._k3 = lam**3, 3.0 * lam**2, 3.0 * lam
+        self._gains = np.array([lam**3, 3.0 * lam**2, 3.0 * lam])  # the triple pole at -lam
+        self._slowers = np.array(self.SLOWER)
         self.hold = hold
         self.horizon = horizon
-        self._stream = StreamSample()
+        # the stream's sample: pose, velocity, acceleration, jerk (rows of one array)
+        self._stream_rows = np.zeros((4, AXES))
+        self._stream = StreamSample(*self._stream_rows)
         self._have = False
         self._tracking = False
         self._boxed = False
         self._sample = generator._sample  # the generator's output object, shared
-        self._jerk = np.array(generator._jerk)
-        self._ref_p = np.zeros(AXES)
-        self._ref_v = np.zeros(AXES)
-        self._ref_a = np.zeros(AXES)
-        self._ref_j = np.zeros(AXES)
-        self._e = np.zeros(AXES)
+        self._ref = np.zeros((4, AXES))  # the reference: pose, velocity, acceleration, jerk
+        self._ref_p, self._ref_v, self._ref_a, self._ref_j = self._ref
         self._u = np.zeros(AXES)
-        self._a = np.zeros(AXES)
-        self._alim = np.array(generator._acceleration_limit)
-        self._feedback = np.zeros(AXES)
         self._work = np.zeros(AXES)
-        self._speeds = [0.0] * AXES  # the next sample's speeds after the acceleration's ramp
+        self._track_work = np.zeros((3, AXES))
+        if compiled:
+            self._hold_kernel = _tracking.load_hold_kernel()
+            self._track_kernel = _tracking.load_track_kernel()
+        else:
+            self._hold_kernel = _tracking.hold_kernel
+            self._track_kernel = _tracking.track_kernel
         self._fade_from = np.zeros(AXES)
         self._fade_start = math.nan  # no fade in progress
         self._fade_time = 0.0
@@ -1362,65 +1351,42 @@ class StreamTracker:
             self._ref_a[:] = 0.0
             self._ref_j[:] = 0.0
             return
-        tau = at - st.time  # may be slightly negative: a sample stamped after ``at``
-        h = max(min(tau, self.hold), -self.hold)  # the curved part of the hold ...
-        rest = tau - h if tau > self.hold else 0.0  # ... then a straight line
-        p, v, a, j = self._ref_p, self._ref_v, self._ref_a, self._ref_j
-        np.multiply(st.jerk, h / 3.0, out=p)  # p = pose + h (v + h/2 (a + h/3 j))
-        p += st.acceleration
-        p *= 0.5 * h
-        p += st.velocity
-        p *= h
-        p += st.pose
-        np.multiply(st.jerk, 0.5 * h, out=v)  # v = velocity + h (a + h/2 j)
-        v += st.acceleration
-        v *= h
-        v += st.velocity
-        if rest > 0.0:
-            np.multiply(v, rest, out=self._work)
-            p += self._work
-            a[:] = 0.0
-            j[:] = 0.0
-        else:
-            np.multiply(st.jerk, h, out=a)
-            a += st.acceleration
-            j[:] = st.jerk
+        # tau may be slightly negative: a sample stamped after ``at``
+        self._hold_kernel(self._stream_rows, at - st.time, self.hold, self._ref)
         if self._fade_start == self._fade_start:  # a fade in progress (not NaN)
             self._fade(at)
-
-    def _law(self, slower: float = 1.0) -> float:
-        """The tracking law's jerk into ``_u`` (unclamped), with the bandwidth divided by
-        ``slower``; returns max |u| / jerk limit."""
-        s = self._sample
-        e, u, fb = self._e, self._u, self._feedback
-        np.subtract(self._ref_p, s.pose, out=e)
-        np.multiply(e, self._k1 / slower**3, out=fb)
-        np.subtract(self._ref_v, s.velocity, out=e)
-        e *= self._k2 / slower**2
-        fb += e
-        np.subtract(self._ref_a, s.acceleration, out=e)
-        e *= self._k3 / slower
-        fb += e
-        np.add(fb, self._ref_j, out=u)
-        np.abs(u, out=e)
-        e /= self._jerk
-        return float(e.max())
 
     def _track(self) -> bool:
         """One period of the tracking law, at its bandwidth or, where that would ask more
         than the limits allow (after a clamped stretch near a limit), at a lower one
         (``SLOWER``, only while it was tracking a moving reference it had taken up: a gentler
-        correction of what a clamp left, instead of a plan). True if the sample advanced."""
-        # a resting reference is reached by the plan (time-optimal, no overshoot) instead
-        tracking = (
-            self._tracking and not self._fade_pending and float(np.abs(self._ref_v).max()) > 1e-6
+        correction of what a clamp left, instead of a plan; a resting reference is reached
+        by the plan instead, time-optimally and without overshoot). The arithmetic is
+        :func:`motiond._tracking.track_kernel`. True if the sample advanced."""
+        s, gen = self._sample, self._gen
+        used = self._track_kernel(
+            self._ref,
+            s.pose,
+            s.velocity,
+            s.acceleration,
+            self._gains,
+            self._slowers,
+            self._tracking and not self._fade_pending,
+            self.SATURATION,
+            gen._limits,
+            gen.period,
+            self.ACCELERATION_TOLERANCE,
+            self._u,
+            self._track_work,
         )
-        for slower in self.SLOWER if tracking else self.SLOWER[:1]:
-            if self._law(slower) <= self.SATURATION and self._advance_within_limits(tracking):
-                self._tracking = True
-                self.tracked_cycles += 1
-                return True
-        return False
+        if used < 0:
+            return False
+        s.done = True
+        s.braking = False
+        s.error = False
+        self._tracking = True
+        self.tracked_cycles += 1
+        return True
 
     def step(self, now: float) -> TrajectorySample:
         """The setpoint for the cycle at ``now`` (s, the clock of the samples' times).
@@ -1535,87 +1501,6 @@ class StreamTracker:
         s.velocity[:] = out.new_velocity
         s.acceleration[:] = out.new_acceleration
         s.done = False
-        s.braking = False
-        s.error = False
-        return True
-
-    def _cascade(self) -> None:
-        """A saturated cascade into ``_u``: position error -> velocity (within the speed
-        limit), velocity error -> acceleration (within its limit), acceleration error ->
-        jerk (within its limit), each loop three times faster than the one around it. Unlike
-        the triple pole, it stays stable however far its clamps saturate."""
-        s, gen, u, e = self._sample, self._gen, self._u, self._e
-        lam = self._k3 / 3.0
-        vlim = np.asarray(gen._velocity_limit)
-        alim = self._alim_array(gen._acceleration_limit)
-        np.subtract(self._ref_p, s.pose, out=e)
-        e *= lam / 3.0
-        e += self._ref_v
-        np.clip(e, -vlim, vlim, out=e)  # the velocity wanted
-        e -= s.velocity
-        e *= lam
-        e += self._ref_a
-        np.clip(e, -alim, alim, out=e)  # the acceleration wanted
-        e -= s.acceleration
-        np.multiply(e, 3.0 * lam, out=u)
-        u += self._ref_j
-
-    def _alim_array(self, alim: list[float]) -> Array:
-        """The acceleration limits in force as an array (cached while they do not change)."""
-        cached = self._alim
-        if cached.tolist() != alim:
-            cached[:] = alim
-        return cached
-
-    def _advance_within_limits(self, clamp: bool = False) -> bool:
-        """One period with the law's jerk from the current sample, if the result keeps the
-        speed, acceleration and box limits in force; True (and the sample advanced) if so.
-        ``clamp``: an acceleration beyond its limit by at most ``ACCELERATION_TOLERANCE`` is
-        held at the limit instead (while tracking, not while converging)."""
-        gen, s, u = self._gen, self._sample, self._u
-        dt = gen.period
-        a = self._a
-        np.clip(u, -self._jerk, self._jerk, out=u)  # the jerk limit
-        alim = gen._acceleration_limit
-        np.multiply(u, dt, out=a)
-        a += s.acceleration  # next acceleration
-        alist = a.tolist()
-        clamped = False
-        for i in range(AXES):  # a small excess (the hold's error at a limit) is clamped
-            excess = abs(alist[i]) - alim[i]
-            if excess > 0.0:
-                if not clamp or excess > self.ACCELERATION_TOLERANCE * alim[i]:
-                    return False  # the plan takes that
-                alist[i] = math.copysign(alim[i], alist[i])
-                clamped = True
-        if clamped:  # the jerk that reaches the clamped acceleration (within the jerk limit)
-            a[:] = alist
-            np.subtract(a, s.acceleration, out=u)
-            u /= dt
-        w = self._work
-        np.add(s.acceleration, a, out=w)
-        w *= 0.5 * dt
-        w += s.velocity  # next velocity (the acceleration is linear over the period)
-        vlim, jerk = gen._velocity_limit, gen._jerk
-        vlist = w.tolist()
-        speeds = self._speeds
-        for i in range(AXES):  # the speed once the acceleration has ramped to 0: |v| + a^2/2J
-            v, acc = vlist[i], alist[i]
-            speed = speeds[i] = abs(v) + (0.5 * acc * acc / jerk[i] if acc * v > 0.0 else 0.0)
-            if not (speed <= vlim[i]):
-                return False
-        # next pose: p + v dt + a dt^2/2 + u dt^3/6
-        plist = (s.pose + dt * (s.velocity + dt * (0.5 * s.acceleration + (dt / 6.0) * u))).tolist()
-        high = gen._high
-        for i in range(AXES):  # the stop (after the ramp of the acceleration to 0) in the box
-            v, acc = vlist[i], alist[i]
-            room = (high[i] - plist[i]) if v >= 0.0 else (high[i] + plist[i])  # to the face ahead
-            if braking_distance(v, alim[i], jerk[i], acc if v else 0.0) + speeds[i] * dt > room:
-                return False
-        s.pose[:] = plist
-        s.velocity[:] = w
-        s.acceleration[:] = a
-        s.done = True
         s.braking = False
         s.error = False
         return True

@@ -16,6 +16,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from safety import _legs
+from safety._legs import PLAIN, LegKernels
+
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
@@ -119,7 +122,8 @@ class SafetyLimits:
     output_timeout: float = 0.050  # s without a fresh output while energised -> isolate
 
 
-def _actuators(mask: BoolArray) -> list[int]:
+def _actuators(mask: NDArray[Any]) -> list[int]:
+    """The 1-based actuator numbers where ``mask`` is nonzero."""
     return [int(i) + 1 for i in np.flatnonzero(mask)]
 
 
@@ -135,9 +139,12 @@ class InputMonitor:
 
     __slots__ = (
         "_have_last",
+        "_kernels",
         "_last_lengths",
         "_last_output",
         "_last_stamp",
+        "_legs",
+        "_rates",
         "_spool_bad_since",
         "_stale",
         "_tracking_bad_since",
@@ -145,7 +152,11 @@ class InputMonitor:
         "limits",
     )
 
-    def __init__(self, limits: SafetyLimits, period: float = 0.001) -> None:
+    def __init__(
+        self, limits: SafetyLimits, period: float = 0.001, kernels: LegKernels = PLAIN
+    ) -> None:
+        """``kernels``: the per-leg rules (:mod:`safety._legs`), plain Python unless the
+        caller compiled them (the control loop does; the watchdog process does not)."""
         self.limits = limits
         #: the last good interval between samples (s); starts at the loop period
         self.interval = period
@@ -156,6 +167,9 @@ class InputMonitor:
         self._spool_bad_since = np.full(6, math.nan)
         self._tracking_bad_since = np.full(6, math.nan)
         self._last_output = math.nan
+        self._rates = np.zeros(6)
+        self._legs = np.zeros(6, dtype=np.uint8)
+        self._kernels = kernels
 
     @property
     def sample_time(self) -> float:
@@ -226,49 +240,57 @@ class InputMonitor:
                     {"faults": list(frame_faults)},
                 )
             )
-        self._stale[fresh] = 0
-        self._stale[~fresh] += 1
-        stale = self._stale >= lim.transducer_stale_cycles
-        if stale.any():
+        if not (dt > 0.0 and math.isfinite(dt)):
+            dt = self.interval
+        low, high = lim.length_min - lim.transducer_margin, lim.length_max + lim.transducer_margin
+        have_last, legs = self._have_last, self._legs
+        flags = self._kernels.transducer(
+            lengths,
+            fresh,
+            dt,
+            low,
+            high,
+            lim.transducer_rate_max,
+            lim.transducer_stale_cycles,
+            have_last,
+            self._stale,
+            self._last_lengths,
+            self._rates,
+            legs,
+        )
+        self._have_last = have_last or bool(flags & _legs.ALL_KEPT)
+        if flags & _legs.STALE:
+            stale = _actuators(legs & _legs.STALE)
             trips.append(
                 Trip(
                     "transducer_stale",
                     Reaction.ISOLATE,
-                    f"length transducer(s) {_actuators(stale)} stale for "
+                    f"length transducer(s) {stale} stale for "
                     f">= {lim.transducer_stale_cycles} cycles",
-                    {"actuators": _actuators(stale), "cycles": self._stale.tolist()},
+                    {"actuators": stale, "cycles": self._stale.tolist()},
                 )
             )
-        finite = np.isfinite(lengths)
-        low, high = lim.length_min - lim.transducer_margin, lim.length_max + lim.transducer_margin
-        out = ~((lengths >= low) & (lengths <= high))  # NaN reads as out of range
-        if out.any():
+        if flags & _legs.OUT_OF_RANGE:  # NaN reads as out of range
+            out = _actuators(legs & _legs.OUT_OF_RANGE)
             trips.append(
                 Trip(
                     "transducer_range",
                     Reaction.ISOLATE,
-                    f"length transducer(s) {_actuators(out)} out of range {low:.3f}..{high:.3f} m",
-                    {"actuators": _actuators(out), "lengths": lengths.tolist()},
+                    f"length transducer(s) {out} out of range {low:.3f}..{high:.3f} m",
+                    {"actuators": out, "lengths": lengths.tolist()},
                 )
             )
-        if not (dt > 0.0 and math.isfinite(dt)):
-            dt = self.interval
-        if self._have_last:
-            rate = np.abs(lengths - self._last_lengths) / dt
-            bad = finite & fresh & (rate > lim.transducer_rate_max)
-            if bad.any():
-                trips.append(
-                    Trip(
-                        "transducer_rate",
-                        Reaction.ISOLATE,
-                        f"length transducer(s) {_actuators(bad)} moved implausibly fast "
-                        f"(> {lim.transducer_rate_max:g} m/s)",
-                        {"actuators": _actuators(bad), "rates": rate.tolist()},
-                    )
+        if flags & _legs.TOO_FAST:
+            fast = _actuators(legs & _legs.TOO_FAST)
+            trips.append(
+                Trip(
+                    "transducer_rate",
+                    Reaction.ISOLATE,
+                    f"length transducer(s) {fast} moved implausibly fast "
+                    f"(> {lim.transducer_rate_max:g} m/s)",
+                    {"actuators": fast, "rates": self._rates.tolist()},
                 )
-        keep = finite & fresh
-        self._last_lengths[keep] = lengths[keep]
-        self._have_last = self._have_last or bool(keep.all())
+            )
         return trips
 
     def check_spools(self, command: Array, feedback: Array, now: float, active: bool) -> list[Trip]:
@@ -284,34 +306,36 @@ class InputMonitor:
         """
         del active
         lim = self.limits
-        broken = ~(np.abs(feedback) <= lim.spool_feedback_plausible)  # NaN reads as broken
-        if broken.any():
-            self._spool_bad_since[broken] = now
+        legs = self._legs
+        kernels = self._kernels
+        since = self._spool_bad_since
+        # NaN reads as broken
+        if kernels.spool(feedback, lim.spool_feedback_plausible, now, since, legs):
+            broken = _actuators(legs & _legs.BROKEN)
             return [
                 Trip(
                     "spool_feedback",
                     Reaction.ISOLATE,
-                    f"valve spool feedback of actuator(s) {_actuators(broken)} not finite or "
+                    f"valve spool feedback of actuator(s) {broken} not finite or "
                     f"beyond ±{lim.spool_feedback_plausible:g} of stroke",
-                    {"actuators": _actuators(broken), "feedback": feedback.tolist()},
+                    {"actuators": broken, "feedback": feedback.tolist()},
                 )
             ]
-        bad = ~(np.abs(feedback - command) <= lim.spool_tolerance)  # NaN counts as bad
-        started = bad & np.isnan(self._spool_bad_since)
-        self._spool_bad_since[started] = now
-        self._spool_bad_since[~bad] = math.nan
-        long_bad = bad & (now - self._spool_bad_since >= lim.spool_tolerance_time)
-        if not long_bad.any():
+        flags = kernels.persistence(
+            feedback, command, lim.spool_tolerance, now, lim.spool_tolerance_time, since, legs
+        )
+        if not flags & _legs.TOO_LONG:
             return []
+        long_bad = _actuators(legs & _legs.TOO_LONG)
         return [
             Trip(
                 "spool_feedback",
                 Reaction.ISOLATE,
-                f"valve spool feedback of actuator(s) {_actuators(long_bad)} disagrees with the "
+                f"valve spool feedback of actuator(s) {long_bad} disagrees with the "
                 f"command by more than {lim.spool_tolerance:.0%} for "
                 f"{lim.spool_tolerance_time * 1e3:.0f} ms",
                 {
-                    "actuators": _actuators(long_bad),
+                    "actuators": long_bad,
                     "command": command.tolist(),
                     "feedback": feedback.tolist(),
                 },
@@ -332,22 +356,28 @@ class InputMonitor:
         if not active:
             self._tracking_bad_since[:] = math.nan
             return []
-        bad = ~(np.abs(length_setpoints - lengths) <= lim.tracking_tolerance)
-        started = bad & np.isnan(self._tracking_bad_since)
-        self._tracking_bad_since[started] = now
-        self._tracking_bad_since[~bad] = math.nan
-        long_bad = bad & (now - self._tracking_bad_since >= lim.tracking_time)
-        if not long_bad.any():
+        legs = self._legs
+        flags = self._kernels.persistence(
+            length_setpoints,
+            lengths,
+            lim.tracking_tolerance,
+            now,
+            lim.tracking_time,
+            self._tracking_bad_since,
+            legs,
+        )
+        if not flags & _legs.TOO_LONG:
             return []
+        long_bad = _actuators(legs & _legs.TOO_LONG)
         return [
             Trip(
                 "tracking_error",
                 Reaction.ISOLATE,
-                f"actuator(s) {_actuators(long_bad)} more than "
+                f"actuator(s) {long_bad} more than "
                 f"{lim.tracking_tolerance * 1e3:.0f} mm from the setpoint for "
                 f"{lim.tracking_time * 1e3:.0f} ms (burst hose, stuck transducer, blocked leg)",
                 {
-                    "actuators": _actuators(long_bad),
+                    "actuators": long_bad,
                     "errors": (length_setpoints - lengths).tolist(),
                 },
                 shutdown=True,

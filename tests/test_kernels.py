@@ -2,20 +2,28 @@
 
 from __future__ import annotations
 
+import importlib.util
 import math
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from motiond import _tracking, estimator
 from motiond.config import load_config
 from motiond.control import ValveLaw
+from motiond.controller import load_leg_kernels, safety_limits
 from motiond.kinematics import _feasible, _setpoint
 from motiond.kinematics.dynamics import inverse_dynamics, mass_matrix
 from motiond.kinematics.rotation import euler_rate_matrix, euler_rate_matrix_dot
 from motiond.kinematics.stewart import condition_number, jacobian_from_legs, leg_state
 from motiond.kinematics.workspace import is_feasible, is_feasible_numpy
+from motiond.trajectory import StreamTracker
+from safety import _legs
+from safety.rules import InputMonitor
 
 CONFIG = load_config(None)
 GEOMETRY = CONFIG.geometry.geometry()
@@ -202,3 +210,147 @@ def test_flow_observer_delivers_the_commanded_speed_through_a_weak_valve(observe
         speed = 0.9 * VALVE.flow(spool * VALVE.spool_stroke, Pc, Ps) / VALVE.piston_area
         lengths = lengths + speed * dt
     assert speed == pytest.approx(v if observer else 0.9 * v, rel=5e-3)
+
+
+def _fresh_module(module: ModuleType) -> ModuleType:
+    """A never-jitted copy of ``module`` (its kernels' helpers are replaced in place when
+    compiled: loading the file again under a private name gives the plain functions)."""
+    spec = importlib.util.spec_from_file_location(f"_plain_{module.__name__}", module.__file__)
+    assert spec is not None and spec.loader is not None
+    copy = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(copy)
+    return copy
+
+
+maybe_nan = st.one_of(st.floats(-3.0, 3.0), st.just(math.nan), st.just(math.inf))
+leg_sample = st.tuples(
+    st.lists(st.one_of(st.floats(1.7, 3.3), st.just(math.nan)), min_size=6, max_size=6),
+    st.lists(st.booleans(), min_size=6, max_size=6),
+    st.lists(maybe_nan, min_size=6, max_size=6),  # spool feedback
+    st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6),  # spool command
+    st.lists(st.floats(1.7, 3.3), min_size=6, max_size=6),  # length setpoints
+    st.floats(0.0, 0.03),  # time step of the sample clock
+    st.booleans(),  # valves on
+)
+
+
+@settings(deadline=None, max_examples=150)
+@given(st.lists(leg_sample, min_size=1, max_size=30))
+def test_compiled_leg_rules_give_the_plain_rules_trips(samples: list[tuple[Any, ...]]) -> None:
+    """Two InputMonitors, one on the plain kernels and one on the compiled ones, fed the same
+    random samples (NaN, out-of-range, jumps, stale legs, late samples) return the same trips
+    with the same reasons and values, and keep the same counters."""
+    limits = safety_limits(CONFIG)
+    plain = InputMonitor(limits, 0.001, _legs.PLAIN)
+    compiled = InputMonitor(limits, 0.001, load_leg_kernels())
+    now = 0.0
+    for lengths, fresh, feedback, command, setpoints, step, active in samples:
+        now += step
+        got = []
+        for mon in (plain, compiled):
+            trips = mon.check_transducers(np.array(lengths), np.array(fresh), step, [])
+            trips += mon.check_spools(np.array(command), np.array(feedback), now, True)
+            trips += mon.check_tracking(np.array(setpoints), np.array(lengths), now, active)
+            got.append(repr(trips))
+        assert got[0] == got[1]
+        for name in ("_stale", "_last_lengths", "_spool_bad_since", "_tracking_bad_since"):
+            np.testing.assert_array_equal(getattr(plain, name), getattr(compiled, name))
+        assert plain._have_last == compiled._have_last
+
+
+@settings(deadline=None, max_examples=200)
+@given(
+    pose=vec6,
+    last=vec6,
+    rate=vec6,
+    dt=st.one_of(st.floats(1e-4, 0.02), st.just(0.0)),
+)
+def test_estimator_kernel_is_the_filtered_difference_and_eq_2_8(
+    pose: np.ndarray, last: np.ndarray, rate: np.ndarray, dt: float
+) -> None:
+    """The compiled estimator step against its numpy formula: the low-pass of the pose
+    difference, then omega = B(pitch, yaw) · angle rates."""
+    alpha = 1.0 - math.exp(-2.0 * math.pi * 50.0 * dt) if dt > 0.0 else 0.0
+    expected_rate = rate + alpha * ((pose - last) / dt - rate) if alpha > 0.0 else rate.copy()
+    expected_twist = np.r_[expected_rate[:3], euler_rate_matrix(*pose[3:]) @ expected_rate[3:]]
+    pose_rate, previous, twist = rate.copy(), last.copy(), np.zeros(6)
+    estimator.load_kernel()(pose, previous, alpha, dt, pose_rate, twist)
+    np.testing.assert_allclose(pose_rate, expected_rate, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(twist, expected_twist, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(previous, pose)
+
+
+def _hold_reference(hold: np.ndarray, tau: float, horizon: float) -> np.ndarray:
+    """The hold in numpy: p + v h + a h^2/2 + j h^3/6, then a line after ``horizon``."""
+    h = max(min(tau, horizon), -horizon)
+    p, v, a, j = hold
+    ref = np.array(
+        [p + v * h + a * h**2 / 2 + j * h**3 / 6, v + a * h + j * h**2 / 2, a + j * h, j]
+    )
+    if tau > horizon:
+        ref[0] += ref[1] * (tau - horizon)
+        ref[2:] = 0.0
+    return ref
+
+
+state6 = st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6)
+
+
+@settings(deadline=None, max_examples=200)
+@given(rows=st.lists(state6, min_size=4, max_size=4), tau=st.floats(-0.01, 0.2))
+def test_hold_kernel_is_the_third_order_hold(rows: list[list[float]], tau: float) -> None:
+    hold = np.array(rows) * np.array([[0.3], [1.0], [9.8], [500.0]])
+    ref = np.zeros((4, 6))
+    _tracking.load_hold_kernel()(hold, tau, 0.06, ref)
+    np.testing.assert_allclose(ref, _hold_reference(hold, tau, 0.06), rtol=1e-9, atol=1e-9)
+
+
+@settings(deadline=None, max_examples=300)
+@given(
+    ref=st.lists(state6, min_size=4, max_size=4),
+    state=st.lists(state6, min_size=3, max_size=3),
+    tracking=st.booleans(),
+    near=st.booleans(),
+    scale=st.sampled_from([1.0, 0.1]),
+)
+def test_track_kernel_compiled_is_the_plain_law(
+    ref: list[list[float]], state: list[list[float]], tracking: bool, near: bool, scale: float
+) -> None:
+    """The compiled tracking step and its never-jitted source, on random references and
+    states near and beyond the limits (full and park-like limits): same verdict, same
+    next state, same jerk."""
+    tr = CONFIG.envelope
+    limits = np.array(
+        [
+            [tr.jerk] * 3 + [tr.angular_jerk] * 3,
+            [scale * tr.acceleration] * 3 + [scale * tr.angular_acceleration] * 3,
+            [scale * tr.velocity] * 3 + [scale * tr.angular_velocity] * 3,
+            [tr.translation] * 3 + [tr.rotation] * 3,
+        ]
+    )
+    spread = np.array([[0.3], [1.0], [9.8], [500.0]]) * (0.3 if near else 1.0)
+    reference = np.array(ref) * spread
+    lam = 150.0
+    gains = np.array([lam**3, 3.0 * lam**2, 3.0 * lam])
+    slowers = np.array(StreamTracker.SLOWER)
+    results = []
+    for kernel in (_tracking.load_track_kernel(), _fresh_module(_tracking).track_kernel):
+        pose, velocity, acceleration = (
+            np.array(x) * k for x, k in zip(state, (0.3, 0.5, 5.0), strict=True)
+        )
+        if near:  # a state close to the reference, where the law often takes the step
+            pose, velocity, acceleration = (
+                reference[0] + 1e-5 * pose,
+                reference[1] + 1e-4 * velocity,
+                reference[2] + 1e-3 * acceleration,
+            )
+        u, work = np.zeros(6), np.zeros((3, 6))
+        used = kernel(
+            reference, pose, velocity, acceleration, gains, slowers, tracking, 2.0, limits,
+            0.001, 0.1, u, work,
+        )  # fmt: skip
+        results.append((used, pose, velocity, acceleration, u))
+    (used_c, *arrays_c), (used_p, *arrays_p) = results
+    assert used_c == used_p
+    for got, expected in zip(arrays_c, arrays_p, strict=True):
+        np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
