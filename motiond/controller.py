@@ -32,9 +32,9 @@ from motiond.identification import (
     friction_text,
     maneuver,
 )
-from motiond.kinematics import _setpoint
+from motiond.kinematics import _feasible, _setpoint
 from motiond.kinematics.forward import ForwardKinematics
-from motiond.kinematics.stewart import condition_number, inverse_kinematics, jacobian
+from motiond.kinematics.stewart import inverse_kinematics
 from motiond.kinematics.workspace import CLAMP_SAMPLES, clamp_pose, is_feasible
 from motiond.trajectory import (
     StreamShaper,
@@ -273,7 +273,13 @@ class Controller:
         self._l_dot_d = np.zeros(6)
         self._load_mass = np.zeros(6)
         self._work = np.zeros(200)
-        self._condition = condition_number(jacobian(self.geometry, self.neutral))
+        self._condition_kernel = _feasible.load_condition_kernel()
+        self._joints = (
+            np.ascontiguousarray(self.geometry.base_joints),
+            np.ascontiguousarray(self.geometry.platform_joints),
+        )
+        self._condition_work = np.zeros(81)
+        self._condition = self._condition_kernel(*self._joints, self.neutral, self._condition_work)
         self._configured_inertia = self._body_params[1:4].copy()
         self.identifier: LoadIdentifier | None = None
         if c.identification:
@@ -323,6 +329,14 @@ class Controller:
         ).command(
             lengths, lengths, zero, np.full(6, -500.0), np.full(6, -6.5e6), 1.38e7, self.period
         )
+        monitor = InputMonitor(self.monitor.limits, self.period, self.monitor.kernels)
+        fresh = np.ones(6, dtype=bool)
+        for k in range(2):  # the leg rules' kernels, with the loop's array types
+            monitor.check_transducers(lengths, fresh, self.period, [])
+            monitor.check_spools(zero, zero, 0.001 * k, True)
+            monitor.check_tracking(lengths, lengths, 0.001 * k, True)
+            monitor.check_analog(zero, 40.0)
+            VelocityEstimator().update(neutral, self.period)
         far = neutral.copy()
         far[2] -= 0.95  # beyond the longest leg: the clamping search runs
         clamp_pose(self.geometry, self.workspace, neutral, far)
@@ -616,7 +630,7 @@ class Controller:
         pose_b = self.fk.last_pose  # the solution, or the last good pose when it failed
         twist = self.estimator.update(pose_b, dt)
         if self._cycle % self.condition_every == 0:
-            self._condition = condition_number(jacobian(self.geometry, pose_b))
+            self._condition = self._condition_kernel(*self._joints, pose_b, self._condition_work)
         cond = self._condition
         if self.identifier is not None:
             self._identify(pose_b, inputs, dt, fk_ok)

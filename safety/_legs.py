@@ -29,8 +29,8 @@ ALL_KEPT = 8
 #: ``legs`` bits of :func:`persistence_kernel`
 DISAGREES = 1
 TOO_LONG = 2
-#: ``legs`` bit of :func:`spool_kernel`: feedback not finite or beyond the spool's travel
-BROKEN = 4
+#: ``legs`` bit of :func:`beyond_kernel`: not finite or beyond the bound
+BEYOND = 4
 
 
 def transducer_kernel(
@@ -100,29 +100,26 @@ def persistence_kernel(
     return flags
 
 
-def spool_kernel(
-    feedback: Array, plausible: float, now: float, since: Array, legs: NDArray[np.uint8]
-) -> int:
-    """Spool feedback beyond ±``plausible`` of stroke or not finite -> ``BROKEN``, its timer
-    started at ``now``; the other legs left alone (their ``legs`` 0)."""
-    broken = 0
+def beyond_kernel(values: Array, bound: float, legs: NDArray[np.uint8]) -> int:
+    """``|value| <= bound`` failing (NaN fails) -> ``BEYOND`` in ``legs``, ORed in the return
+    value: a spool's feedback beyond its travel, a differential pressure beyond the relief's."""
+    flags = 0
     for i in range(6):
-        if abs(feedback[i]) <= plausible:
+        if abs(values[i]) <= bound:
             legs[i] = 0
         else:
-            legs[i] = BROKEN
-            since[i] = now
-            broken = BROKEN
-    return broken
+            legs[i] = BEYOND
+            flags = BEYOND
+    return flags
 
 
 class LegKernels(NamedTuple):
     """The three kernels as :class:`~safety.rules.InputMonitor` calls them."""
 
     transducer: Callable[..., Any]
-    spool: Callable[..., Any]
+    beyond: Callable[..., Any]
     persistence: Callable[..., Any]
 
 
 #: the kernels as plain Python (the watchdog's; the tests' reference)
-PLAIN = LegKernels(transducer_kernel, spool_kernel, persistence_kernel)
+PLAIN = LegKernels(transducer_kernel, beyond_kernel, persistence_kernel)

@@ -172,6 +172,11 @@ class InputMonitor:
         self._kernels = kernels
 
     @property
+    def kernels(self) -> LegKernels:
+        """The per-leg rules' kernels in use."""
+        return self._kernels
+
+    @property
     def sample_time(self) -> float:
         """The sample clock (s): the last finite DAQ stamp (NaN before the first one). The
         rules that time a physical response (a spool following its command, a leg its
@@ -309,16 +314,16 @@ class InputMonitor:
         legs = self._legs
         kernels = self._kernels
         since = self._spool_bad_since
-        # NaN reads as broken
-        if kernels.spool(feedback, lim.spool_feedback_plausible, now, since, legs):
-            broken = _actuators(legs & _legs.BROKEN)
+        if kernels.beyond(feedback, lim.spool_feedback_plausible, legs):  # NaN reads beyond
+            broken = legs != 0
+            since[broken] = now
             return [
                 Trip(
                     "spool_feedback",
                     Reaction.ISOLATE,
-                    f"valve spool feedback of actuator(s) {broken} not finite or "
+                    f"valve spool feedback of actuator(s) {_actuators(broken)} not finite or "
                     f"beyond ±{lim.spool_feedback_plausible:g} of stroke",
-                    {"actuators": broken, "feedback": feedback.tolist()},
+                    {"actuators": _actuators(broken), "feedback": feedback.tolist()},
                 )
             ]
         flags = kernels.persistence(
@@ -459,8 +464,9 @@ class InputMonitor:
         plausible ranges -> isolate at once (every comparison written so NaN reads bad)."""
         lim = self.limits
         trips: list[Trip] = []
-        bad = ~(np.abs(pressure_diff) <= lim.pressure_diff_plausible)
-        if bad.any():
+        legs = self._legs
+        if self._kernels.beyond(pressure_diff, lim.pressure_diff_plausible, legs):
+            bad = legs != 0
             trips.append(
                 Trip(
                     "pressure_reading",

@@ -165,7 +165,7 @@ def _nan_law(ls: Lockstep) -> None:
 
 
 def _singular(ls: Lockstep) -> None:
-    controller_module.condition_number = lambda j: 70.0  # type: ignore[assignment]
+    ls.controller._condition_kernel = lambda *args: 70.0  # cond(J) at the measured pose
 
 
 def _stall_output(ls: Lockstep) -> None:
@@ -330,118 +330,114 @@ def run_case(case: Case, seed: int = 1) -> Result:
     """Engage, move, inject during the motion, run on; measure."""
     start_wall = time.perf_counter()
     res = Result(case)
-    real_condition = controller_module.condition_number
     ls = Lockstep(case.config, seed=seed)
-    try:
-        assert ls.engage(timeout=20.0), "did not engage"
-        motion = case.motion
-        t0 = ls.t
-        next_command = t0
-        while ls.t < t0 + motion.inject_at - 1e-12:  # move until the speed peaks
-            command = None
-            if ls.t >= next_command - 1e-12:
-                command = motion.command(ls.t - t0)
-                next_command += 0.01
-            ls.step(command, record=False)
-        plant = ls.driver.plant
-        state = plant.state
-        res.injected_speed = float(
-            np.linalg.norm(state.twist[:3]) if motion.axis < 3 else abs(state.twist[5])
+    assert ls.engage(timeout=20.0), "did not engage"
+    motion = case.motion
+    t0 = ls.t
+    next_command = t0
+    while ls.t < t0 + motion.inject_at - 1e-12:  # move until the speed peaks
+        command = None
+        if ls.t >= next_command - 1e-12:
+            command = motion.command(ls.t - t0)
+            next_command += 0.01
+        ls.step(command, record=False)
+    plant = ls.driver.plant
+    state = plant.state
+    res.injected_speed = float(
+        np.linalg.norm(state.twist[:3]) if motion.axis < 3 else abs(state.twist[5])
+    )
+    modes = [ls.controller.mode.value]
+    if case.fault is not None:
+        ls.driver.inject_fault(*case.fault)
+    if case.inject is not None:
+        case.inject(ls)
+    if case.corrupt is not None:
+        read = ls.driver.read
+        corrupt = case.corrupt
+
+        def corrupted() -> DriverInputs:
+            inp = dataclasses.replace(read())
+            inp.actuator_lengths = inp.actuator_lengths.copy()
+            inp.pressure_diff = inp.pressure_diff.copy()
+            inp.spool_feedback = inp.spool_feedback.copy()
+            corrupt(inp)
+            return inp
+
+        ls.driver.read = corrupted  # type: ignore[method-assign]
+    injected = ls.t
+    # the cycle that first reads the fault (plant time of its cycle)
+    onset = None if case.onset is not None else injected + case.first_read * PERIOD
+    reaction_t: float | None = None
+    reaction_state = None
+    isolated_state = None
+    previous_velocity = plant.state.twist[:3].copy()
+    end = math.inf
+    limit = injected + 30.0
+    ls.recording.events.clear()
+    while ls.t < min(end, limit):
+        if onset is None and case.onset is not None and case.onset(ls.driver.read()):
+            onset = ls.t
+        command = None
+        if case.stream and ls.t >= next_command - 1e-12:
+            command = motion.command(ls.t - t0)
+            next_command += 0.01
+        ls.step(command, record=False)
+        ctl = ls.controller
+        out = ctl.outputs
+        mode = ctl.mode.value
+        if mode != modes[-1]:
+            modes.append(mode)
+        res.finite &= bool(np.all(np.isfinite(out.spool_command)))
+        res.shutdown |= bool(out.power_unit_shutdown)
+        st = plant.state
+        lo, hi = res.length_range
+        res.length_range = (min(lo, float(st.lengths.min())), max(hi, float(st.lengths.max())))
+        at_end = (st.lengths < LMIN + STROKE_END) | (st.lengths > LMAX - STROKE_END)
+        if at_end.any():
+            speed = float(np.abs(st.velocities[at_end]).max())
+            res.stroke_end_speed = max(res.stroke_end_speed, speed)
+        velocity = st.twist[:3]
+        acceleration = float(np.linalg.norm(velocity - previous_velocity)) / PERIOD
+        previous_velocity = velocity.copy()
+        reacted = (case.kind in ("isolate", "burst_downstream") and not out.isolation) or (
+            case.kind == "controlled" and mode in ("holding", "parking")
         )
-        modes = [ls.controller.mode.value]
-        if case.fault is not None:
-            ls.driver.inject_fault(*case.fault)
-        if case.inject is not None:
-            case.inject(ls)
-        if case.corrupt is not None:
-            read = ls.driver.read
-            corrupt = case.corrupt
-
-            def corrupted() -> DriverInputs:
-                inp = dataclasses.replace(read())
-                inp.actuator_lengths = inp.actuator_lengths.copy()
-                inp.pressure_diff = inp.pressure_diff.copy()
-                inp.spool_feedback = inp.spool_feedback.copy()
-                corrupt(inp)
-                return inp
-
-            ls.driver.read = corrupted  # type: ignore[method-assign]
-        injected = ls.t
-        # the cycle that first reads the fault (plant time of its cycle)
-        onset = None if case.onset is not None else injected + case.first_read * PERIOD
-        reaction_t: float | None = None
-        reaction_state = None
-        isolated_state = None
-        previous_velocity = plant.state.twist[:3].copy()
-        end = math.inf
-        limit = injected + 30.0
-        ls.recording.events.clear()
-        while ls.t < min(end, limit):
-            if onset is None and case.onset is not None and case.onset(ls.driver.read()):
-                onset = ls.t
-            command = None
-            if case.stream and ls.t >= next_command - 1e-12:
-                command = motion.command(ls.t - t0)
-                next_command += 0.01
-            ls.step(command, record=False)
-            ctl = ls.controller
-            out = ctl.outputs
-            mode = ctl.mode.value
-            if mode != modes[-1]:
-                modes.append(mode)
-            res.finite &= bool(np.all(np.isfinite(out.spool_command)))
-            res.shutdown |= bool(out.power_unit_shutdown)
-            st = plant.state
-            lo, hi = res.length_range
-            res.length_range = (min(lo, float(st.lengths.min())), max(hi, float(st.lengths.max())))
-            at_end = (st.lengths < LMIN + STROKE_END) | (st.lengths > LMAX - STROKE_END)
-            if at_end.any():
-                speed = float(np.abs(st.velocities[at_end]).max())
-                res.stroke_end_speed = max(res.stroke_end_speed, speed)
-            velocity = st.twist[:3]
-            acceleration = float(np.linalg.norm(velocity - previous_velocity)) / PERIOD
-            previous_velocity = velocity.copy()
-            reacted = (case.kind in ("isolate", "burst_downstream") and not out.isolation) or (
-                case.kind == "controlled" and mode in ("holding", "parking")
+        if reaction_t is None and reacted:
+            reaction_t = ls.t - PERIOD  # the cycle just stepped
+            reaction_state = st
+            end = ls.t + case.post_s
+        if ls.t - injected <= case.shock_s:
+            res.fault_shock = max(res.fault_shock, acceleration)
+        elif reaction_t is not None:
+            res.peak_acceleration = max(res.peak_acceleration, acceleration)
+        if not out.isolation:
+            if isolated_state is None:
+                isolated_state = st
+                res.after_isolation = 0.0
+            res.after_isolation = max(
+                res.after_isolation,
+                float(np.abs(st.relative_pose[:3] - isolated_state.relative_pose[:3]).max()),
             )
-            if reaction_t is None and reacted:
-                reaction_t = ls.t - PERIOD  # the cycle just stepped
-                reaction_state = st
-                end = ls.t + case.post_s
-            if ls.t - injected <= case.shock_s:
-                res.fault_shock = max(res.fault_shock, acceleration)
-            elif reaction_t is not None:
-                res.peak_acceleration = max(res.peak_acceleration, acceleration)
-            if not out.isolation:
-                if isolated_state is None:
-                    isolated_state = st
-                    res.after_isolation = 0.0
-                res.after_isolation = max(
-                    res.after_isolation,
-                    float(np.abs(st.relative_pose[:3] - isolated_state.relative_pose[:3]).max()),
-                )
-            if reaction_t is not None:
-                assert reaction_state is not None
-                res.displacement = max(
-                    res.displacement,
-                    float(np.abs(st.relative_pose[:3] - reaction_state.relative_pose[:3]).max()),
-                )
-            if case.kind in ("none", "warning") and reaction_t is None and end == math.inf:
-                end = ls.t + case.post_s
-            if "fault" in case.modes and mode == "fault" and modes[-1] == "fault":
-                end = min(end, ls.t + 0.5)  # the park ended in fault: see the lock, then stop
-        res.modes = modes
-        res.trips = [str(e[3]["name"]) for e in ls.recording.events if e[1] == "trip"]
-        if case.kind in ("warning",):
-            res.trips = [
-                str(e[3].get("name")) for e in ls.recording.events if e[1] == "warning"
-            ] or res.trips
-        if reaction_t is not None and onset is not None:
-            # cycles from the one that reads the fault to the one that writes the reaction,
-            # both counted (a reaction in the same cycle is one period)
-            res.measured_ms = (reaction_t - onset + PERIOD) * 1e3
-    finally:
-        controller_module.condition_number = real_condition
+        if reaction_t is not None:
+            assert reaction_state is not None
+            res.displacement = max(
+                res.displacement,
+                float(np.abs(st.relative_pose[:3] - reaction_state.relative_pose[:3]).max()),
+            )
+        if case.kind in ("none", "warning") and reaction_t is None and end == math.inf:
+            end = ls.t + case.post_s
+        if "fault" in case.modes and mode == "fault" and modes[-1] == "fault":
+            end = min(end, ls.t + 0.5)  # the park ended in fault: see the lock, then stop
+    res.modes = modes
+    res.trips = [str(e[3]["name"]) for e in ls.recording.events if e[1] == "trip"]
+    if case.kind in ("warning",):
+        res.trips = [
+            str(e[3].get("name")) for e in ls.recording.events if e[1] == "warning"
+        ] or res.trips
+    if reaction_t is not None and onset is not None:
+        # cycles from the one that reads the fault to the one that writes the reaction,
+        # both counted (a reaction in the same cycle is one period)
+        res.measured_ms = (reaction_t - onset + PERIOD) * 1e3
     res.wall_s = time.perf_counter() - start_wall
     return res
 

@@ -90,6 +90,18 @@ def test_jacobi_condition_number_matches_the_svd(offset: np.ndarray) -> None:
         assert got == pytest.approx(expected, rel=1e-6)
 
 
+@settings(deadline=None, max_examples=100)
+@given(offset=vec6)
+def test_condition_kernel_is_the_svd_condition_of_the_jacobian(offset: np.ndarray) -> None:
+    """The loop's compiled cond(J) at a pose against numpy's SVD of eq. 2.15's J there."""
+    pose = GEOMETRY.neutral + offset * np.array([0.5, 0.5, 0.5, 1.2, 1.2, 1.2])
+    expected = condition_number(jacobian_from_legs(leg_state(GEOMETRY, pose)))
+    kernel = _feasible.load_condition_kernel()
+    got = kernel(GEOMETRY.base_joints, GEOMETRY.platform_joints, pose, np.zeros(81))
+    if expected < 1e6:
+        assert got == pytest.approx(expected, rel=1e-6)
+
+
 def _law(**flags: bool) -> ValveLaw:
     c = CONFIG.control
     return ValveLaw(
@@ -231,6 +243,7 @@ leg_sample = st.tuples(
     st.lists(st.floats(1.7, 3.3), min_size=6, max_size=6),  # length setpoints
     st.floats(0.0, 0.03),  # time step of the sample clock
     st.booleans(),  # valves on
+    st.lists(st.one_of(st.floats(-3e7, 3e7), st.just(math.nan)), min_size=6, max_size=6),  # Pa
 )
 
 
@@ -238,19 +251,20 @@ leg_sample = st.tuples(
 @given(st.lists(leg_sample, min_size=1, max_size=30))
 def test_compiled_leg_rules_give_the_plain_rules_trips(samples: list[tuple[Any, ...]]) -> None:
     """Two InputMonitors, one on the plain kernels and one on the compiled ones, fed the same
-    random samples (NaN, out-of-range, jumps, stale legs, late samples) return the same trips
-    with the same reasons and values, and keep the same counters."""
+    random samples (NaN, out-of-range, jumps, stale legs, late samples, implausible pressures)
+    return the same trips with the same reasons and values, and keep the same counters."""
     limits = safety_limits(CONFIG)
     plain = InputMonitor(limits, 0.001, _legs.PLAIN)
     compiled = InputMonitor(limits, 0.001, load_leg_kernels())
     now = 0.0
-    for lengths, fresh, feedback, command, setpoints, step, active in samples:
+    for lengths, fresh, feedback, command, setpoints, step, active, pressures in samples:
         now += step
         got = []
         for mon in (plain, compiled):
             trips = mon.check_transducers(np.array(lengths), np.array(fresh), step, [])
             trips += mon.check_spools(np.array(command), np.array(feedback), now, True)
             trips += mon.check_tracking(np.array(setpoints), np.array(lengths), now, active)
+            trips += mon.check_analog(np.array(pressures), 40.0)
             got.append(repr(trips))
         assert got[0] == got[1]
         for name in ("_stale", "_last_lengths", "_spool_bad_since", "_tracking_bad_since"):
@@ -354,3 +368,39 @@ def test_track_kernel_compiled_is_the_plain_law(
     assert used_c == used_p
     for got, expected in zip(arrays_c, arrays_p, strict=True):
         np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+
+
+def test_the_loop_compiles_nothing_after_the_warm_up() -> None:
+    """The controller's compiled kernels keep the signatures the warm-up compiled through a
+    lockstep run on the embedded default: engage, a streamed sine, a NaN length and its
+    trip (a new signature would be a compile inside the loop)."""
+    from motiond.lockstep import Lockstep
+
+    ls = Lockstep(load_config(None), seed=0)
+    ctl = ls.controller
+    kernels = [
+        *ctl.monitor.kernels,
+        ctl.estimator._kernel,
+        ctl.tracker._hold_kernel,
+        ctl.tracker._track_kernel,
+        ctl._condition_kernel,
+        ctl._setpoint_kernel,
+        ctl.fk._kernel,
+        ctl.law._kernel,
+    ]
+    assert all(hasattr(k, "signatures") for k in kernels), "a kernel is not compiled"
+    before = [list(k.signatures) for k in kernels]
+    assert ls.engage()
+    w = 2.0 * math.pi
+    for k in range(600):
+        t = ls.t
+        if k % 10 == 0:
+            ctl.command(0.02 * math.sin(w * t) * np.ones(6), None, t)
+        inputs = ls.driver.read()
+        if k == 500:
+            inputs.actuator_lengths[2] = math.nan
+        ls.driver.write(ctl.cycle(inputs, t))
+        ctl.written(t)
+        ls.t += ls.period
+    assert ctl.mode.value == "fault"
+    assert [list(k.signatures) for k in kernels] == before

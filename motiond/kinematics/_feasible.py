@@ -95,15 +95,32 @@ def feasible_kernel(
         u2 = R[2, 0] * plat_axes[i, 0] + R[2, 1] * plat_axes[i, 1] + R[2, 2] * plat_axes[i, 2]
         if -(n0 * u0 + n1 * u1 + n2 * u2) < joint_cos_min:
             return False
-    A = work[45:81].reshape((6, 6))
+    return _condition(J, work[45:81].reshape((6, 6))) <= condition_clamp
+
+
+def _condition(J: Array, A: Array) -> float:
+    """cond(J) (eq. 2.15) as sqrt(λmax/λmin) of JᵀJ, built in the 6x6 scratch ``A``."""
     for r in range(6):
         for c in range(6):
             s = 0.0
             for k in range(6):
                 s += J[k, r] * J[k, c]
             A[r, c] = s
-    return _condition_jtj(A) <= condition_clamp
+    return _condition_jtj(A)
 
 
+def condition_kernel(base: Array, plat: Array, pose: Array, work: Array) -> float:
+    """cond(J) of eq. 2.15 at the base-frame ``pose`` (inf if singular). ``work``: >= 81 floats."""
+    R = work[0:9].reshape((3, 3))
+    _rotation(pose, R)
+    J = work[9:45].reshape((6, 6))
+    for i in range(6):
+        _leg(base, plat, pose, R, i, J)
+    return _condition(J, work[45:81].reshape((6, 6)))
+
+
+_HELPERS = ("_rotation", "_leg", "_condition_jtj", "_condition")
 #: the compiled :func:`feasible_kernel` (or the plain one without numba)
-load_kernel = KernelLoader(globals(), ("_rotation", "_leg", "_condition_jtj"), "feasible_kernel")
+load_kernel = KernelLoader(globals(), _HELPERS, "feasible_kernel")
+#: the compiled :func:`condition_kernel` (or the plain one without numba)
+load_condition_kernel = KernelLoader(globals(), _HELPERS, "condition_kernel")
