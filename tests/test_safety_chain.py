@@ -172,16 +172,11 @@ def test_singularity_check_runs_within_10_ms_at_every_rate(rate: float) -> None:
     assert ctl.condition_every == check_every(1.0 / rate)
     assert ctl.condition_every / rate <= 0.010 + 1e-12
     calls: list[int] = []
-    import motiond.controller as controller_module
-
-    real = controller_module.condition_number
-    controller_module.condition_number = lambda j: calls.append(ctl._cycle) or real(j)  # type: ignore[assignment,func-returns-value]
-    try:
-        ls = Lockstep(cfg)
-        ls.controller = ctl
-        ls.run_until(lambda s: False, 0.05)
-    finally:
-        controller_module.condition_number = real
+    real = ctl._condition_kernel
+    ctl._condition_kernel = lambda *args: calls.append(ctl._cycle) or real(*args)
+    ls = Lockstep(cfg)
+    ls.controller = ctl
+    ls.run_until(lambda s: False, 0.05)
     gaps = np.diff(calls) / rate
     assert calls and gaps.max() <= 0.010 + 1e-12
 
