@@ -168,6 +168,7 @@ class TrajectoryGenerator:
         "_low",
         "_low_array",
         "_margin_deadline",
+        "_near",
         "_origin",
         "_otg",
         "_output",
@@ -242,6 +243,7 @@ class TrajectoryGenerator:
         self._plan_sync = point_sync
         self._axis_deadline = [math.inf] * AXES
         self._margin_deadline = math.inf
+        self._near: list[int] = []
         self._braking = False
         self._error = False
         self.last_error = ""
@@ -537,7 +539,7 @@ class TrajectoryGenerator:
         if finished and self._braking:
             self._plan_user_target()  # stopped: head for the target again from rest
             finished = False
-        elif tau + self.period > self._margin_deadline:
+        elif tau + self.period > self._margin_deadline or (self._drifting and self._near_face(tau)):
             self._stop_at_margin(tau)
         s.done = finished
         s.braking = self._braking
@@ -574,8 +576,11 @@ class TrajectoryGenerator:
         drifts by at most ``drift * duration``, which widens them (exact for frames at rest).
         A state beyond the plan's velocity or acceleration limits (a limit cut mid-move, e.g.
         to park) is braked first, and ruckig's extrema do not reach where that brake ends (a
-        stop at 1.005 m reported as 0.996): such an axis is checked by its own stop point,
-        :func:`braking_distance` at the plan's acceleration from the current state.
+        stop at 1.005 m reported as 0.996); nor do they always for a state whose acceleration
+        still speeds it up (at the limit toward a face: -0.776 rad reported, -0.786 reached).
+        Such an axis is also checked by its own stop point, :func:`braking_distance` at the
+        plan's acceleration from the current state: exact when the acceleration does not slow
+        the motion (no plan stops sooner), an upper bound only for the state beyond limits.
         """
         trajectory = self._output.trajectory
         if self._plan_sync is Sync.INDEPENDENT:
@@ -593,11 +598,12 @@ class TrajectoryGenerator:
             lowest = origin[i] + bound.min + min(u, 0.0) * ends[i]
             highest = origin[i] + bound.max + max(u, 0.0) * ends[i]
             v, a0, limit = speed[i], start_acceleration[i], self._plan_acceleration[i]
+            world = v + u
             if (
                 not self._plan_min_velocity[i] <= v <= self._plan_max_velocity[i]
                 or not abs(a0) <= limit
-            ):  # ruckig brakes first, at the plan's limits; its extrema miss where that ends
-                world = v + u
+                or world * a0 >= 0.0
+            ):  # the stop point, where ruckig's extrema may miss it (docstring)
                 d = braking_distance(world, limit, self._jerk[i], a0)
                 stop = position[i] + origin[i] + math.copysign(d, world if world else a0)
                 lowest, highest = min(lowest, stop), max(highest, stop)
@@ -661,18 +667,51 @@ class TrajectoryGenerator:
             deadline[i] = (room - d) / abs(u)
         self._margin_deadline = min(deadline)
 
+    def _near_face(self, tau: float) -> list[int]:
+        """Drifting axes whose state could not stop inside the box after one more period.
+
+        The frame's guard (:meth:`_arm_guard`) times the moving *target*; a state still
+        catching up with it (faster, accelerating) reaches its point of no return sooner.
+        One period ahead, the acceleration grown by the jerk limit toward the face, then a
+        :func:`braking_distance` from there."""
+        inp, dt = self._input, self.period
+        position, speed = inp.current_position, inp.current_velocity
+        acceleration = inp.current_acceleration
+        origin, drift = self._origin.tolist(), self._drift.tolist()
+        near = []
+        for i in range(AXES):
+            u = drift[i]
+            if u == 0.0:
+                continue
+            v, a, limit = speed[i] + u, acceleration[i], self._plan_acceleration[i]
+            toward = math.copysign(1.0, v if v else a)
+            a_next = toward * min(max(toward * a + self._jerk[i] * dt, 0.0), limit)
+            v_next = v + 0.5 * (a + a_next) * dt
+            p_next = position[i] + origin[i] + u * tau + 0.5 * (v + v_next) * dt
+            stop = p_next + toward * braking_distance(v_next, limit, self._jerk[i], a_next)
+            if not (self._low[i] <= stop <= self._high[i]):  # NaN counts as near
+                near.append(i)
+        self._near = near
+        return near
+
     def _stop_at_margin(self, tau: float) -> None:
-        """Stop the axes whose moving target would come within braking distance of the box."""
+        """Stop the axes whose moving target would come within braking distance of the box,
+        and those whose state would otherwise pass its point of no return (:meth:`_near_face`).
+        The stop is where the state comes to rest braking from its speed and acceleration."""
         horizon = tau + self.period
-        stop_axes = [i for i in range(AXES) if self._axis_deadline[i] < horizon]
+        near = self._near if self._drifting else []
+        stop_axes = [i for i in range(AXES) if self._axis_deadline[i] < horizon or i in near]
+        self._near = []
         self._rebase()
         inp = self._input
         position, speed = inp.current_position, inp.current_velocity
+        acceleration = inp.current_acceleration
         for i in stop_axes:
             self._to_rest_frame(i, position, speed)
             v = speed[i]
-            d = braking_distance(v, self._plan_acceleration[i], self._jerk[i])
-            stop = min(max(position[i] + math.copysign(d, v), self._low[i]), self._high[i])
+            d = braking_distance(v, self._plan_acceleration[i], self._jerk[i], acceleration[i])
+            ahead = math.copysign(d, v if v else acceleration[i])
+            stop = min(max(position[i] + ahead, self._low[i]), self._high[i])
             self._plan_pose[i] = self._target_pose[i] = stop
             self._target_velocity[i] = 0.0
             limit = self._velocity_limit[i]

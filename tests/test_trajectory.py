@@ -755,6 +755,32 @@ def test_park_limits_cut_while_racing_toward_a_face_brake_inside_the_box() -> No
     assert_within_limits(poses, DT)
 
 
+def test_a_rest_target_after_a_moving_one_racing_toward_a_face_stops_inside_the_box() -> None:
+    """Yaw 3.5 % of the box from its -face, a moving target heading into that face at 0.875 of
+    the speed limit for 22 ms, then a target at rest at 0: the pose stays inside the box and
+    within the Table 1.2 limits (hypothesis found this: the state, still catching up with
+    the moving target at full acceleration, passed its point of no return before the
+    target's guard, and ruckig's extrema for the next plan missed its stop by 10 mrad)."""
+    start = np.array([0.0, 0.0, 0.0, 0.0, 0.0, -0.74858262])
+    out = replay(
+        start,
+        [
+            (np.array([0.0, 0.0, 0.0, 0.0, 0.0, -1.0]) * BOX, None, None, 42),
+            (
+                np.array([0.0, 0.0, 0.0, 0.0, 0.0, -0.953125]) * BOX,
+                np.array([0.0, 0.0, 0.0, 0.0, 0.0, -0.875]) * VMAX,
+                None,
+                22,
+            ),
+            (np.zeros(6), None, None, 2500),
+        ],
+        limit_changes=False,
+    )
+    assert np.all(np.abs(out["pose"]) <= BOX + 1e-9)
+    assert_within_limits(out["pose"], DT)
+    assert abs(out["pose"][-1][5]) < 1e-6  # and it arrives
+
+
 streams = st.lists(st.floats(-1.5, 1.5), min_size=6, max_size=6).map(
     lambda xs: np.array([x if abs(x) >= 0.2 else 0.0 for x in xs]) * VMAX  # coasts <= 16 s
 )
