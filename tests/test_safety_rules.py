@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from safety.modes import Mode, ModeMachine
 from safety.rules import InputMonitor, Reaction, SafetyLimits, Trip
@@ -354,3 +356,67 @@ def test_spool_rule_judges_with_the_valves_off() -> None:
         trips = mon.check_spools(np.zeros(6), feedback, k * DT, active=False)
     assert _names(trips) == {"spool_feedback"} and trips[0].values["actuators"] == [2]
     assert mon.check_spools(np.zeros(6), np.r_[np.nan, np.zeros(5)], 1.0, active=False)
+
+
+#: each numeric input of a DAQ sample, the trip its non-finite value must raise, and whether
+#: the trip names the actuator
+SAMPLE_FIELDS = {
+    "stamp": ("sample_stamp", False),
+    "actuator_lengths": ("transducer_range", True),
+    "pressure_diff": ("pressure_reading", True),
+    "spool_feedback": ("spool_feedback", True),
+    "supply_pressure": ("supply_reading", False),
+    "fluid_temperature_c": ("temperature_reading", False),
+}
+
+
+def _check_sample(mon: InputMonitor, k: int, bad: dict[str, float | np.ndarray]) -> list[Trip]:
+    """The controller's input rules, in its order, on sample ``k`` (healthy unless ``bad``)."""
+    sample: dict[str, float | np.ndarray] = {
+        "stamp": k * DT,
+        "actuator_lengths": NEUTRAL.copy(),
+        "pressure_diff": np.zeros(6),
+        "spool_feedback": np.zeros(6),
+        "supply_pressure": 2000 * 6894.757,
+        "fluid_temperature_c": 40.0,
+    }
+    sample.update(bad)
+    lengths = np.asarray(sample["actuator_lengths"])
+    trips = mon.check_stamp(float(sample["stamp"]))  # type: ignore[arg-type]
+    trips += mon.check_transducers(lengths, FRESH, mon.interval, [])
+    trips += mon.check_spools(np.zeros(6), np.asarray(sample["spool_feedback"]), k * DT, True)
+    trips += mon.check_tracking(NEUTRAL, lengths, k * DT, True)
+    trips += mon.check_supply(float(sample["supply_pressure"]))  # type: ignore[arg-type]
+    temperature = float(sample["fluid_temperature_c"])  # type: ignore[arg-type]
+    return trips + mon.check_analog(np.asarray(sample["pressure_diff"]), temperature)
+
+
+@settings(max_examples=120, deadline=None)
+@given(
+    name=st.sampled_from(sorted(SAMPLE_FIELDS)),
+    index=st.integers(0, 5),
+    value=st.sampled_from([math.nan, math.inf, -math.inf]),
+    healthy=st.integers(1, 20),
+)
+def test_a_non_finite_value_in_any_input_isolates_in_its_own_sample(
+    name: str, index: int, value: float, healthy: int
+) -> None:
+    """``healthy`` good samples, then one with ``value`` in field ``name`` (element ``index``
+    of an array field): that sample raises the field's trip with an isolating reaction, names
+    the actuator where the rule has one, and every trip raised isolates."""
+    mon = InputMonitor(LIM)
+    for k in range(healthy):
+        assert _check_sample(mon, k, {}) == []
+    expected, per_actuator = SAMPLE_FIELDS[name]
+    if name in ("actuator_lengths", "pressure_diff", "spool_feedback"):
+        bad_array = np.zeros(6) if name != "actuator_lengths" else NEUTRAL.copy()
+        bad_array[index] = value
+        bad: float | np.ndarray = bad_array
+    else:
+        bad = value
+    trips = _check_sample(mon, healthy, {name: bad})
+    assert expected in _names(trips)
+    assert all(t.reaction.severity >= Reaction.ISOLATE.severity for t in trips)
+    if per_actuator:
+        trip = next(t for t in trips if t.name == expected)
+        assert trip.values["actuators"] == [index + 1]
