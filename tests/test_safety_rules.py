@@ -382,12 +382,12 @@ def _check_sample(mon: InputMonitor, k: int, bad: dict[str, float | np.ndarray])
     }
     sample.update(bad)
     lengths = np.asarray(sample["actuator_lengths"])
-    trips = mon.check_stamp(float(sample["stamp"]))  # type: ignore[arg-type]
+    trips = mon.check_stamp(float(sample["stamp"]))
     trips += mon.check_transducers(lengths, FRESH, mon.interval, [])
     trips += mon.check_spools(np.zeros(6), np.asarray(sample["spool_feedback"]), k * DT, True)
     trips += mon.check_tracking(NEUTRAL, lengths, k * DT, True)
-    trips += mon.check_supply(float(sample["supply_pressure"]))  # type: ignore[arg-type]
-    temperature = float(sample["fluid_temperature_c"])  # type: ignore[arg-type]
+    trips += mon.check_supply(float(sample["supply_pressure"]))
+    temperature = float(sample["fluid_temperature_c"])
     return trips + mon.check_analog(np.asarray(sample["pressure_diff"]), temperature)
 
 
