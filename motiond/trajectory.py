@@ -168,7 +168,6 @@ class TrajectoryGenerator:
         "_low",
         "_low_array",
         "_margin_deadline",
-        "_near",
         "_origin",
         "_otg",
         "_output",
@@ -243,7 +242,6 @@ class TrajectoryGenerator:
         self._plan_sync = point_sync
         self._axis_deadline = [math.inf] * AXES
         self._margin_deadline = math.inf
-        self._near: list[int] = []
         self._braking = False
         self._error = False
         self.last_error = ""
@@ -539,8 +537,10 @@ class TrajectoryGenerator:
         if finished and self._braking:
             self._plan_user_target()  # stopped: head for the target again from rest
             finished = False
-        elif tau + self.period > self._margin_deadline or (self._drifting and self._near_face(tau)):
-            self._stop_at_margin(tau)
+        else:
+            near = self._near_face(tau) if self._drifting else []
+            if near or tau + self.period > self._margin_deadline:
+                self._stop_at_margin(tau, near)
         s.done = finished
         s.braking = self._braking
         s.error = self._error
@@ -691,17 +691,15 @@ class TrajectoryGenerator:
             stop = p_next + toward * braking_distance(v_next, limit, self._jerk[i], a_next)
             if not (self._low[i] <= stop <= self._high[i]):  # NaN counts as near
                 near.append(i)
-        self._near = near
         return near
 
-    def _stop_at_margin(self, tau: float) -> None:
+    def _stop_at_margin(self, tau: float, near: list[int]) -> None:
         """Stop the axes whose moving target would come within braking distance of the box,
-        and those whose state would otherwise pass its point of no return (:meth:`_near_face`).
-        The stop is where the state comes to rest braking from its speed and acceleration."""
+        and ``near``, those whose state would otherwise pass its point of no return
+        (:meth:`_near_face`). The stop is where the state comes to rest braking from its speed
+        and acceleration."""
         horizon = tau + self.period
-        near = self._near if self._drifting else []
         stop_axes = [i for i in range(AXES) if self._axis_deadline[i] < horizon or i in near]
-        self._near = []
         self._rebase()
         inp = self._input
         position, speed = inp.current_position, inp.current_velocity
