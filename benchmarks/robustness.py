@@ -7,7 +7,9 @@ named plant set: nominal; one change at a time (moving mass 175 / 350 kg, centre
 forward, β 600 / 1000 MPa, valve gain +10 % on actuators 1, 3, 5 and -10 % on 2, 4, 6, spool
 offset +2 % on actuator 1, supply 1700 / 2300 psi, Coulomb friction 300 N per actuator); then
 the eight worst combinations of all seven, chosen by a screening run (the 0.15 m 1 Hz sine's
-RMS error with the baseline controller, 2 s) over all 2^7 = 128 combinations.
+RMS error with the baseline controller, 2 s) over all 2^7 = 128 combinations; with
+``--robust-screen``, chosen instead by the robust controller's own worst gain (x and yaw at 2
+and 3 Hz, after learning each plant), which also counts the combinations within ±1 dB.
 
 Per plant and controller: x and yaw sweeps 0.1-3 Hz (5 mm, 0.25°; raw setpoints, as
 benchmarks/closed_loop.py) with the gain range and the lag at 1 and 3 Hz; the RMS error on the
@@ -24,7 +26,7 @@ of the ``identify`` maneuver, the controller on the default config
 (``--identification-only``: these alone).
 
     python benchmarks/robustness.py [--plants a,b|singles|combos|all] [--no-combos] [--quick]
-                                    [--screened] [--hold-load]
+                                    [--screened | --robust-screen] [--hold-load]
                                     [--no-identification | --identification-only]
                                     [--workers N] [--out DIR]
 
@@ -50,7 +52,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motiond.config import Config, load_config
+from motiond.config.loader import parse_yaml
 from motiond.config.schema import PSI
+from motiond.config.units import split_suffix
 from motiond.demos import DEMOS, sine
 from motiond.identification import LoadEstimate
 from motiond.kinematics import jacobian
@@ -91,14 +95,19 @@ BASELINE: dict[str, Any] = {
     "friction_feedforward": False,
     "flow_observer": False,
 }
-#: the robust controller's switches (control:)
-ROBUST: dict[str, Any] = {
-    "identification": True,
-    "identified_load": True,
-    "friction_feedforward": True,
-    "flow_observer": True,
-    "design_bulk_modulus": 450e6,
-}
+#: the robust controller: config/robust.yaml's control section
+ROBUST_CONFIG = Path(__file__).resolve().parent.parent / "config" / "robust.yaml"
+
+
+def _robust_fields() -> dict[str, Any]:
+    """The control fields config/robust.yaml sets (SI), every one it names."""
+    robust = load_config(ROBUST_CONFIG).control
+    keys = parse_yaml(ROBUST_CONFIG.read_text())["control"]
+    fields = {f.name for f in dataclasses.fields(robust)}
+    return {name: getattr(robust, name) for name, _ in (split_suffix(k, fields) for k in keys)}
+
+
+ROBUST: dict[str, Any] = _robust_fields()
 #: the eight worst combinations as the screening ranked them (2026-12-15, baseline sine RMS
 #: 7.5-7.6 mm; the baseline controller and the plant have not changed since): --screened
 SCREENED: list[list[str]] = [
@@ -294,6 +303,27 @@ def screen(changes: list[str]) -> float:
     return float(np.sqrt(np.mean((true[m, 0] - cmd[m, 0]) ** 2)) * 1e3)
 
 
+#: the robust screen's sweep frequencies (the robust controller's worst gain was at 2-3 Hz on
+#: every plant measured)
+ROBUST_SCREEN_HZ = (2.0, 3.0)
+
+
+def robust_screen(changes: list[str]) -> tuple[float, str]:
+    """The robust controller on a plant after learning it: the gain farthest from 0 dB (x and
+    yaw sweeps at ROBUST_SCREEN_HZ, 1 s settle and 1 s fit) and a summary line."""
+    learned = learn(changes)
+    worst, parts = 0.0, []
+    for axis_name, axis, amp in (("x", 0, 0.005), ("yaw", 5, math.radians(0.25))):
+        for f in ROBUST_SCREEN_HZ:
+            ls = _session("robust", changes, learned)
+            t, cmd, true, _ = _run(ls, sine(axis, amp, f), 2.0)
+            m = t >= 1.0
+            gain = 20 * math.log10(abs(fit(t[m], true[m, axis], f) / fit(t[m], cmd[m, axis], f)))
+            worst = gain if abs(gain) > abs(worst) else worst
+            parts.append(f"{axis_name} {f:g} Hz {gain:+.2f}")
+    return worst, ", ".join(parts)
+
+
 def identification_run(args: tuple[float, float, str]) -> dict[str, Any]:
     """5 s on a plant of ``mass`` kg with its centre of mass ``com_x`` forward, the controller
     on the default config (identification on, the estimate applied): ``tour``, the tour
@@ -401,6 +431,12 @@ def main() -> int:
         help="the eight worst combinations as last screened (SCREENED), no screening run",
     )
     parser.add_argument(
+        "--robust-screen",
+        action="store_true",
+        help="screen all 128 combinations with the robust controller (x and yaw gain at 2 and "
+        "3 Hz) and measure the eight worst by that instead of the baseline's screening",
+    )
+    parser.add_argument(
         "--hold-load",
         action="store_true",
         help="the robust controller keeps the tour's load (no identification while measured)",
@@ -430,9 +466,28 @@ def main() -> int:
         plants = [p for p in plants if p[0] == "nominal" or p[0] in CHANGES]
     if args.plants == "combos":
         plants = []
-    lines: list[str] = []
+    lines: list[str] = [
+        f"baseline: the embedded default with control {BASELINE}",
+        f"robust: the embedded default with config/robust.yaml, control {ROBUST}",
+        "",
+    ]
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        if args.plants in ("all", "combos") and not args.no_combos and args.screened:
+        if args.plants in ("all", "combos") and not args.no_combos and args.robust_screen:
+            combos = [[c for c in combo if c] for combo in itertools.product(*FACTORS)]
+            screened = list(pool.map(robust_screen, combos))
+            within = sum(1 for gain, _ in screened if abs(gain) <= 1.0)
+            ranked = sorted(range(len(combos)), key=lambda i: -abs(screened[i][0]))
+            lines.append(
+                f"robust screening (x and yaw gain at {', '.join(f'{f:g}' for f in ROBUST_SCREEN_HZ)}"
+                f" Hz after learning the plant): {within} of {len(combos)} within ±1 dB; worst:"
+            )
+            for i in ranked[:8]:
+                lines.append(
+                    f"  {screened[i][0]:+.2f} dB  {' + '.join(combos[i])}  ({screened[i][1]})"
+                )
+                plants.append((" + ".join(combos[i]), combos[i]))
+            print("\n".join(lines), flush=True)
+        elif args.plants in ("all", "combos") and not args.no_combos and args.screened:
             lines.append("the eight worst combinations as last screened (no screening run)")
             plants += [(" + ".join(c), c) for c in SCREENED]
         elif args.plants in ("all", "combos") and not args.no_combos:

@@ -180,7 +180,7 @@ control:                          # the valve law (docs/control.md step 7)
   adaptation_filter_hz: 2.0       # Hz, low-pass on both sides of that fit
   design_bulk_modulus_mpa: 0.0    # schedule the gains on this (lowest expected) bulk modulus; 0 = fluid's
   flow_observer: false            # flow disturbance observer on the continuity equation, command Q - d
-  observer_filter_hz: 5.0         # Hz, low-pass on both sides of that observer
+  observer_filter_hz: 10.0        # Hz, low-pass on both sides of that observer
 
 loop:
   rate_hz: 1000.0                 # 250-2000

@@ -339,7 +339,7 @@ class ValveLaw:
         adaptation_filter_hz: float = 2.0,
         design_bulk_modulus: float = 0.0,
         flow_observer: bool = False,
-        observer_filter_hz: float = 5.0,
+        observer_filter_hz: float = 10.0,
         tank_pressure: float = 0.0,
         compiled: bool = True,
     ) -> None:

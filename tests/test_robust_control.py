@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,6 +18,7 @@ from motiond.lockstep import Lockstep, raw_setpoints
 
 Array = NDArray[np.float64]
 TOUR = DEMOS["tour"][0]
+REPOSITORY = Path(__file__).resolve().parent.parent
 
 
 def configs(plant: dict[str, dict[str, Any]], **control: Any) -> tuple[Config, Config]:
@@ -189,3 +191,34 @@ def test_flow_observer_never_sends_a_nan_spool_and_nan_supply_still_trips() -> N
         assert np.all(np.isfinite(spools)), name
         assert ls.controller.mode.value in ("fault", "parking"), name
         assert ls.controller.active_trips, name
+
+
+def test_config_robust_keeps_the_worst_combination_flat_at_3_hz() -> None:
+    """config/robust.yaml as shipped, raw setpoints, on 350 kg, CoM 0.1 m forward, β 600 MPa,
+    spool 1 offset 2 %, 2300 psi and 300 N of friction per leg: after 5 s of tour, the 5 mm
+    3 Hz x sweep's gain is within ±1 dB, and at least 0.2 dB nearer 0 dB than with the same
+    file's observer at 5 Hz."""
+    plant = {
+        "platform": {"mass": 350.0, "com_offset": np.array([0.1, 0.0, 0.0])},
+        "fluid": {"bulk_modulus": 600e6},
+        "plant": {
+            "spool_offset": np.array([0.02, 0, 0, 0, 0, 0]),
+            "coulomb_friction": np.full(6, 300.0),
+        },
+        "power_unit": {"supply_pressure": 2300 * 6894.757},
+    }
+    robust = raw_setpoints(load_config(REPOSITORY / "config" / "robust.yaml"))
+    _, plant_cfg = configs(plant)
+    gains = []
+    for observer_hz in (robust.control.observer_filter_hz, 5.0):
+        ctl = dataclasses.replace(
+            robust, control=dataclasses.replace(robust.control, observer_filter_hz=observer_hz)
+        )
+        ls = Lockstep(ctl, plant_config=plant_cfg)
+        assert ls.engage(10.0)
+        stream(ls, TOUR, 5.0, every=10)
+        stream(ls, lambda t: (np.zeros(6), np.zeros(6)), 0.5, every=10)
+        gains.append(gain_db(ls, 0, 0.005, 3.0))
+    shipped, slower = gains
+    assert abs(shipped) <= 1.0
+    assert abs(shipped) < abs(slower) - 0.2

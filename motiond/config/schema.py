@@ -501,7 +501,7 @@ class ControlConfig:
         False, None, kind="bool", doc="flow disturbance observer on continuity (eq. 4.84)"
     )
     observer_filter_hz: float = spec(
-        5.0, "frequency", lo=0.0, lo_open=True, doc="low-pass on both sides of the observer"
+        10.0, "frequency", lo=0.0, lo_open=True, doc="low-pass on both sides of the observer"
     )
 
 
