@@ -28,6 +28,7 @@ of the ``identify`` maneuver, the controller on the default config
     python benchmarks/robustness.py [--plants a,b|singles|combos|all] [--no-combos] [--quick]
                                     [--screened | --robust-screen] [--hold-load]
                                     [--no-identification | --identification-only]
+                                    [--sensor-delay CYCLES] [--robust FIELD=VALUE ...]
                                     [--workers N] [--out DIR]
 
 CPU-heavy (~100 s of simulated time per plant and controller); lockstep, so the figures do not
@@ -37,6 +38,7 @@ depend on the machine's speed.
 from __future__ import annotations
 
 import argparse
+import collections
 import dataclasses
 import itertools
 import math
@@ -51,9 +53,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from drivers.base import DriverInputs
 from motiond.config import Config, load_config
 from motiond.config.loader import parse_yaml
-from motiond.config.schema import PSI
+from motiond.config.schema import PSI, ControlConfig
 from motiond.config.units import split_suffix
 from motiond.demos import DEMOS, sine
 from motiond.identification import LoadEstimate
@@ -168,9 +171,32 @@ def _stream(ls: Lockstep, source: Callable[[float], tuple[Array, Array]], durati
         k += 1
 
 
+#: set by --sensor-delay: the measured lengths and pressures reach the controller this many
+#: cycles late (a slower DAQ path than the simulated one); stamps and counters stay current
+SENSOR_DELAY = 0
+
+
+def _lockstep(controller: Config, plant: Config) -> Lockstep:
+    """A lockstep session, its lengths and pressures delayed by SENSOR_DELAY cycles."""
+    ls = Lockstep(controller, plant_config=plant)
+    if SENSOR_DELAY > 0:
+        read, past = ls.driver.read, collections.deque[tuple[Array, Array]]()
+
+        def delayed() -> DriverInputs:
+            inputs = read()
+            past.append((inputs.actuator_lengths.copy(), inputs.pressure_diff.copy()))
+            lengths, pressures = past.popleft() if len(past) > SENSOR_DELAY else past[0]
+            inputs.actuator_lengths[:] = lengths
+            inputs.pressure_diff[:] = pressures
+            return inputs
+
+        ls.driver.read = delayed  # type: ignore[method-assign]
+    return ls
+
+
 def learn(changes: list[str]) -> tuple[LoadEstimate, Array, float, Array]:
     """The robust controller's load after 5 s of the windowed tour (raw commands at 100 Hz)."""
-    ls = Lockstep(controller_config("robust"), plant_config=plant_config(changes))
+    ls = _lockstep(controller_config("robust"), plant_config(changes))
     if not ls.engage(10.0):
         raise RuntimeError("did not engage")
     _stream(ls, _windowed_tour(5.0), 5.0, every=10)
@@ -190,7 +216,7 @@ HOLD_LOAD = False
 
 
 def _session(variant: str, changes: list[str], learned: Any) -> Lockstep:
-    ls = Lockstep(controller_config(variant), plant_config=plant_config(changes))
+    ls = _lockstep(controller_config(variant), plant_config(changes))
     if not ls.engage(10.0):
         raise RuntimeError("did not engage")
     if variant == "robust" and learned is not None:  # the controller as the tour left it
@@ -334,7 +360,7 @@ def identification_run(args: tuple[float, float, str]) -> dict[str, Any]:
     changes: dict[str, Any] = {"mass": mass, "com_offset": np.array([com_x, 0.0, 0.0])}
     base = load_config(None)
     plant = dataclasses.replace(base, platform=dataclasses.replace(base.platform, **changes))
-    ls = Lockstep(base, plant_config=plant)
+    ls = _lockstep(base, plant)
     if not ls.engage(10.0):
         raise RuntimeError("did not engage")
     if source == "identify" and not ls.request("identify").get("ok"):
@@ -441,9 +467,37 @@ def main() -> int:
         action="store_true",
         help="the robust controller keeps the tour's load (no identification while measured)",
     )
+    parser.add_argument(
+        "--sensor-delay",
+        type=int,
+        default=0,
+        metavar="CYCLES",
+        help="the measured lengths and pressures reach the controller this many cycles late",
+    )
+    parser.add_argument(
+        "--robust",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a control field of the robust set (SI; repeatable), e.g. "
+        "observer_filter_hz=5",
+    )
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 2)
     parser.add_argument("--out", default="out/robustness")
     args = parser.parse_args()
+    global SENSOR_DELAY
+    SENSOR_DELAY = args.sensor_delay  # the pool's workers fork after this
+    for item in args.robust:
+        name, _, text = item.partition("=")
+        if name not in ROBUST and name not in {f.name for f in dataclasses.fields(ControlConfig)}:
+            parser.error(f"--robust {item}: no control field {name!r}")
+        if text.lower() in ("true", "false"):
+            ROBUST[name] = text.lower() == "true"
+            continue
+        try:
+            ROBUST[name] = float(text)
+        except ValueError:
+            parser.error(f"--robust {item}: {text!r} is neither a number nor true/false")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -469,6 +523,7 @@ def main() -> int:
     lines: list[str] = [
         f"baseline: the embedded default with control {BASELINE}",
         f"robust: the embedded default with config/robust.yaml, control {ROBUST}",
+        f"sensor delay: {SENSOR_DELAY} cycles (lengths and pressures)",
         "",
     ]
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
