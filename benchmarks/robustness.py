@@ -25,7 +25,7 @@ identification's accuracy and time on 175 / 250 / 350 kg (centred, and 0.1 m for
 of the ``identify`` maneuver, the controller on the default config
 (``--identification-only``: these alone).
 
-    python benchmarks/robustness.py [--plants a,b|singles|combos|all] [--no-combos] [--quick]
+    python benchmarks/robustness.py [--plants "a, b + c"|singles|combos|all] [--no-combos] [--quick]
                                     [--screened | --robust-screen] [--hold-load]
                                     [--no-identification | --identification-only]
                                     [--sensor-delay CYCLES] [--robust FIELD=VALUE ...]
@@ -439,7 +439,10 @@ def _fmt_row(r: dict[str, Any]) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--plants", default="all", help="all | singles | combos | comma-separated names"
+        "--plants",
+        default="all",
+        help="all | singles | combos | comma-separated names, each a change or changes joined "
+        "by ' + '",
     )
     parser.add_argument("--no-combos", action="store_true", help="skip the 8 worst combinations")
     parser.add_argument(
@@ -516,8 +519,16 @@ def main() -> int:
     if args.plants in ("all", "singles"):
         plants += [(name, [name]) for name in CHANGES]
     else:
-        plants += [(n.strip(), [n.strip()]) for n in args.plants.split(",") if n.strip()]
-        plants = [p for p in plants if p[0] == "nominal" or p[0] in CHANGES]
+        for item in (n.strip() for n in args.plants.split(",") if n.strip()):
+            parts = [part.strip() for part in item.split(" + ")]  # a combination
+            if item in ("nominal", "combos"):
+                continue
+            unknown = [part for part in parts if part not in CHANGES]
+            if unknown:
+                parser.error(
+                    f"--plants: unknown change {unknown[0]!r}; known: {', '.join(CHANGES)}"
+                )
+            plants.append((" + ".join(parts), parts))
     if args.plants == "combos":
         plants = []
     lines: list[str] = [
