@@ -111,6 +111,20 @@ def lengths_at(cap: Capture, t0: float, t1: float) -> list[list[float]]:
     return [[sig[f"DAQ_Length{k}"] for k in range(1, 7)] for _, sig in cap.decoded(SAMPLE, t0, t1)]
 
 
+#: the lock has settled when no length spans more than this (m) over SETTLE_WINDOW (s)
+SETTLE_SPREAD = 5e-5
+SETTLE_WINDOW = 0.3
+
+
+def lock_settled(cap: Capture) -> bool:
+    """The last SETTLE_WINDOW of samples (at least 10) span at most SETTLE_SPREAD per leg."""
+    now = time.monotonic()
+    rows = lengths_at(cap, now - SETTLE_WINDOW, now)
+    return len(rows) >= 10 and all(
+        max(leg) - min(leg) <= SETTLE_SPREAD for leg in zip(*rows, strict=True)
+    )
+
+
 @contextlib.contextmanager
 def streamed(c: Client, cap: Capture, attempts: int = 4) -> Iterator[None]:
     """Engage, stream :data:`POSE` until the platform is there and the bus shows the valves
@@ -221,9 +235,9 @@ def test_controller_stopped_the_watchdog_drops_the_valves(fresh: Bench) -> None:
 
 def test_controller_killed_isolates_and_a_restart_comes_up_safe(fresh: Bench) -> None:
     """Engaged and streamed, SIGKILL of the daemon: the DAQ de-energises within the heartbeat,
-    the helpers exit; a restarted daemon comes up ``safe`` with the valves off, and over 2 s
-    without ``engage`` asks for no isolation and the measured lengths stay where the lock
-    left them."""
+    the helpers exit; once the locked platform has settled, a restarted daemon comes up
+    ``safe`` with the valves off, and over 2 s without ``engage`` asks for no isolation and
+    the measured lengths stay where the lock left them."""
     bench = fresh
     tm = timing(bench)
     with Capture(bench.options) as cap:
@@ -237,7 +251,7 @@ def test_controller_killed_isolates_and_a_restart_comes_up_safe(fresh: Bench) ->
         REACTIONS["controller SIGKILL -> isolation"] = round(reaction, 3)
         assert reaction <= tm.heartbeat_timeout + MARGIN, reaction
         wait_for(lambda: all(pid_gone(p) for p in kids), 20.0, "the helpers to exit")
-        time.sleep(0.5)  # the lock settles
+        wait_for(lambda: lock_settled(cap), 10.0, "the locked platform to settle")
         t_locked = time.monotonic()
         locked = lengths_at(cap, t_locked - 0.2, t_locked)[-1]
         bench.start_daemon()
