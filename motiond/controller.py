@@ -279,7 +279,10 @@ class Controller:
             np.ascontiguousarray(self.geometry.platform_joints),
         )
         self._condition_work = np.zeros(81)
-        self._condition = self._condition_kernel(*self._joints, self.neutral, self._condition_work)
+        # a writable pose, as the loop's (numba compiles a read-only array as another type)
+        self._condition = self._condition_kernel(
+            *self._joints, self.neutral.copy(), self._condition_work
+        )
         self._configured_inertia = self._body_params[1:4].copy()
         self.identifier: LoadIdentifier | None = None
         if c.identification:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import multiprocessing as mp
+from concurrent.futures import ProcessPoolExecutor
 from types import ModuleType
 from typing import Any
 
@@ -370,14 +372,15 @@ def test_track_kernel_compiled_is_the_plain_law(
         np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
 
 
-def test_the_loop_compiles_nothing_after_the_warm_up() -> None:
-    """The controller's compiled kernels keep the signatures the warm-up compiled through a
-    lockstep run on the embedded default: engage, a streamed sine, a NaN length and its
-    trip (a new signature would be a compile inside the loop)."""
+def _signatures_added_by_a_lockstep_run() -> list[str]:
+    """In this process: a controller on the embedded default (its warm-up), then engage, a
+    streamed sine, a NaN length and its trip in lockstep; the kernel signatures the run added,
+    by kernel name."""
     from motiond.lockstep import Lockstep
 
     ls = Lockstep(load_config(None), seed=0)
     ctl = ls.controller
+    assert ctl.identifier is not None
     kernels = [
         *ctl.monitor.kernels,
         ctl.estimator._kernel,
@@ -387,6 +390,8 @@ def test_the_loop_compiles_nothing_after_the_warm_up() -> None:
         ctl._setpoint_kernel,
         ctl.fk._kernel,
         ctl.law._kernel,
+        ctl.identifier._step_kernel,
+        ctl.identifier._solve_kernel,
     ]
     assert all(hasattr(k, "signatures") for k in kernels), "a kernel is not compiled"
     before = [list(k.signatures) for k in kernels]
@@ -403,4 +408,19 @@ def test_the_loop_compiles_nothing_after_the_warm_up() -> None:
         ctl.written(t)
         ls.t += ls.period
     assert ctl.mode.value == "fault"
-    assert [list(k.signatures) for k in kernels] == before
+    return [
+        f"{k.py_func.__name__}: {sig}"
+        for k, old in zip(kernels, before, strict=True)
+        for sig in k.signatures
+        if sig not in old
+    ]
+
+
+def test_the_loop_compiles_nothing_after_the_warm_up() -> None:
+    """In a fresh interpreter (what earlier tests compiled in this one would hide a new
+    signature): a lockstep run on the embedded default (engage, a streamed sine, a NaN length
+    and its trip) adds no signature to any of the controller's compiled kernels after its
+    warm-up (a new signature is a compile inside the loop)."""
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
+        added = pool.submit(_signatures_added_by_a_lockstep_run).result(timeout=300)
+    assert added == []
