@@ -387,6 +387,10 @@ def identification_run(args: tuple[float, float, str]) -> dict[str, Any]:
         "com_std_cm": 100 * float(max(st.identified_com_std[0], st.identified_com_std[1])),
         "friction": st.identified_friction,
         "applied_mass": st.applied_mass,
+        "inertia": st.identified_inertia.copy(),
+        "inertia_std": st.identified_inertia_std.copy(),
+        "inertia_true": plant.rigid_body().inertia,
+        "applied_inertia": st.applied_inertia.copy(),
     }
 
 
@@ -397,15 +401,21 @@ def identification_table(ident: list[dict[str, Any]]) -> list[str]:
         "identification in 5 s (default config: identification on, the estimate applied):",
         "",
         "| motion | mass (kg) | CoM x (m) | status at 5 s | first applied (s) | estimate (kg) | "
-        "error (%) | std (kg) | CoM error (cm) | CoM std (cm) | applied (kg) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "error (%) | std (kg) | CoM error (cm) | CoM std (cm) | applied (kg) | "
+        "inertia x / y / z (kg m²): true | estimate | std | applied |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+
+    def three(v: Array) -> str:
+        return " / ".join(f"{x:.1f}" for x in v)
+
     for r in ident:
         lines.append(
             f"| {r['source']} | {r['mass']:.0f} | {r['com_x']:.1f} | {r['status']} | "
             f"{r['first_accepted_s']:.2f} | {r['estimate']:.1f} | {r['error_pct']:+.2f} | "
             f"{r['std']:.2f} | {r['com_err_cm']:.2f} | {r['com_std_cm']:.2f} | "
-            f"{r['applied_mass']:.1f} |"
+            f"{r['applied_mass']:.1f} | {three(r['inertia_true'])} | {three(r['inertia'])} | "
+            f"{three(r['inertia_std'])} | {three(r['applied_inertia'])} |"
         )
     return lines
 

@@ -3,9 +3,9 @@
 :func:`identify_step_kernel`: the state-variable filter of the measured pose and leg forces
 (every cycle) and, on a sample cycle, the inverse-dynamics regressor of eqs. 4.72-4.80 with
 its measured side, accumulated into the normal equations with forgetting.
-:func:`identify_solve_kernel`: the posterior ``(Φ^T Φ / σ² + prior)^-1`` (6x6, Gauss-Jordan),
+:func:`identify_solve_kernel`: the posterior ``(Φ^T Φ / σ² + prior)^-1`` (N_THETA², Gauss-Jordan),
 the estimate and the residual sum of squares. Plain numpy spends 0.1-0.3 ms per sample in
-call overhead on 6x6 arrays; compiled it is a few µs. Valid Python as written (the tests run
+call overhead on arrays this small; compiled it is a few µs. Valid Python as written (the tests run
 it uncompiled against the numpy reference of :class:`~motiond.identification.LoadIdentifier`).
 Units SI; poses base frame; actuators 1-6.
 """
@@ -22,12 +22,14 @@ from motiond.kinematics._compiled import _leg, _rotation
 
 Array = NDArray[np.float64]
 
-#: parameters θ = [m, s_x, s_y, s_z, f_c, f_u]: f_c the Coulomb friction of the legs whose
-#: motion supports it, f_u that of the others (a nuisance parameter, never reported: it keeps
-#: their friction out of the load and out of f_c)
-N_THETA = 6
-#: layout of ``params``: filter angular frequency (rad/s), mass, Ixx, Iyy, Izz (about the
-#: centre of mass, platform frame), moving mass per actuator, gravity, viscous damping B,
+#: parameters θ = [m, s_x, s_y, s_z, f_c, f_u, I_x, I_y, I_z]: f_c the Coulomb friction of
+#: the legs whose motion supports it, f_u that of the others (a nuisance parameter, never
+#: reported: it keeps their friction out of the load and out of f_c), I the principal inertia
+#: about the centre of mass (platform frame)
+N_THETA = 9
+#: layout of ``params``: filter angular frequency (rad/s), the mass (kg) and centre of mass
+#: (m, platform frame) of the second-order moment term (the last accepted load), moving mass
+#: per actuator, gravity, viscous damping B,
 #: platform radius (the moment rows' scale), friction speed scale v_c, the leg-rate filter's
 #: angular frequency (rad/s), the excitation window (s), the least leg speed RMS (m/s) and
 #: stroke RMS (m) that support friction
@@ -206,21 +208,33 @@ def identify_step_kernel(
         y[r] = s
         phi[r, 4] = t
         phi[r, 5] = u
-    # y[3:] -= I_b α + ω × I_b ω with I_b = R diag(I) R^T
-    Ib = work[57:66].reshape((3, 3))
-    for r in range(3):
-        for c in range(3):
-            Ib[r, c] = (
-                R[r, 0] * params[2] * R[c, 0]
-                + R[r, 1] * params[3] * R[c, 1]
-                + R[r, 2] * params[4] * R[c, 2]
-            )
-    h0 = Ib[0, 0] * wx + Ib[0, 1] * wy + Ib[0, 2] * wz
-    h1 = Ib[1, 0] * wx + Ib[1, 1] * wy + Ib[1, 2] * wz
-    h2 = Ib[2, 0] * wx + Ib[2, 1] * wy + Ib[2, 2] * wz
-    y[3] -= Ib[0, 0] * ax + Ib[0, 1] * ay + Ib[0, 2] * az + wy * h2 - wz * h1
-    y[4] -= Ib[1, 0] * ax + Ib[1, 1] * ay + Ib[1, 2] * az + wz * h0 - wx * h2
-    y[5] -= Ib[2, 0] * ax + Ib[2, 1] * ay + Ib[2, 2] * az + wx * h1 - wy * h0
+    # y[3:] -= m c × (α × c + ω × (ω × c)), c = R c_p: the moment's term of second order in
+    # the centre of mass, from the last accepted load (the first-order one is in θ)
+    m_known = params[1]
+    c0 = R[0, 0] * params[2] + R[0, 1] * params[3] + R[0, 2] * params[4]
+    c1 = R[1, 0] * params[2] + R[1, 1] * params[3] + R[1, 2] * params[4]
+    c2 = R[2, 0] * params[2] + R[2, 1] * params[3] + R[2, 2] * params[4]
+    q0 = wy * c2 - wz * c1  # ω × c
+    q1 = wz * c0 - wx * c2
+    q2 = wx * c1 - wy * c0
+    t0 = ay * c2 - az * c1 + wy * q2 - wz * q1  # α × c + ω × (ω × c)
+    t1 = az * c0 - ax * c2 + wz * q0 - wx * q2
+    t2 = ax * c1 - ay * c0 + wx * q1 - wy * q0
+    y[3] -= m_known * (c1 * t2 - c2 * t1)
+    y[4] -= m_known * (c2 * t0 - c0 * t2)
+    y[5] -= m_known * (c0 * t1 - c1 * t0)
+    # inertia columns: I_b α + ω × I_b ω with I_b = R diag(I) R^T is, for each principal
+    # axis r_k = R e_k, I_k [r_k (r_k · α) + (r_k · ω) (ω × r_k)]
+    for k in range(3):
+        r0, r1, r2 = R[0, k], R[1, k], R[2, k]
+        ra_ = r0 * ax + r1 * ay + r2 * az
+        rw = r0 * wx + r1 * wy + r2 * wz
+        phi[0, 6 + k] = 0.0
+        phi[1, 6 + k] = 0.0
+        phi[2, 6 + k] = 0.0
+        phi[3, 6 + k] = r0 * ra_ + rw * (wy * r2 - wz * r1)
+        phi[4, 6 + k] = r1 * ra_ + rw * (wz * r0 - wx * r2)
+        phi[5, 6 + k] = r2 * ra_ + rw * (wx * r1 - wy * r0)
     # force rows [a + g e_z, ([α]x + [ω]x²) R], moment rows [0, -[a + g e_z]x R]
     K = work[66:75].reshape((3, 3))  # [α]x + [ω]x² = [α]x + ω ω^T - |ω|² I
     ww = wx * wx + wy * wy + wz * wz

@@ -930,8 +930,9 @@ class Controller:
     def _identify(self, pose_b: Array, inputs: DriverInputs, dt: float, fk_ok: bool) -> None:
         """Feed the load identifier the measured pose and leg forces ``(P_c - P_s) A + P_s (A -
         a)`` (eq. 3.63); with ``identified_load``, move the feed-forward's and gain schedule's
-        mass and centre of mass (inertia scaled with the mass) toward the accepted estimate
-        over ~0.3 s, and the friction feed-forward likewise."""
+        mass, centre of mass and inertia (the identified one, or the configured shape scaled
+        with the mass until one is) toward the accepted estimate over ~0.3 s, and the
+        friction feed-forward likewise."""
         ident = self.identifier
         assert ident is not None
         v = self.valve
@@ -948,7 +949,10 @@ class Controller:
         bp = self._body_params
         if self.apply_identified:
             bp[0] += k * (est.accepted_mass - bp[0])
-            bp[1:4] = self._configured_inertia * (bp[0] / self.body.mass)
+            if np.all(np.isfinite(est.accepted_inertia)):
+                bp[1:4] += k * (est.accepted_inertia - bp[1:4])
+            else:
+                bp[1:4] = self._configured_inertia * (bp[0] / self.body.mass)
             bp[7:10] += k * (est.accepted_com - bp[7:10])
             st.applied_mass = float(bp[0])
             st.applied_com[:] = bp[7:10]
@@ -975,12 +979,8 @@ class Controller:
         st.identification_leg_speed[:] = est.leg_speed
         st.identification_leg_stroke[:] = est.leg_stroke
         st.identification_residual = est.residual
-        # the inertia is the configured shape scaled with the mass (docs/control.md)
-        ratio = est.mass / self.body.mass
-        np.multiply(self._configured_inertia, ratio, out=st.identified_inertia)
-        np.multiply(
-            self._configured_inertia, est.mass_std / self.body.mass, out=st.identified_inertia_std
-        )
+        st.identified_inertia[:] = est.inertia
+        st.identified_inertia_std[:] = est.inertia_std
         if est.status == "accepted":
             status = "applied" if self.apply_identified else "accepted"
         elif est.status == "rejected":

@@ -8,14 +8,19 @@ the force each leg transmits to the platform is
     F = f - B l̇ - m_a (l̈ + g n_z) - f_c tanh(l̇ / v_c)          (eq. 4.85, the moving mass)
 
 and ``J^T F = D acc + E`` (eq. 4.78) gives six equations per sample in θ = [m, s_x, s_y,
-s_z, f_c, f_u] (docs/control.md, "Identification and robustness"):
+s_z, f_c, f_u, I_x, I_y, I_z] (docs/control.md, "Identification and robustness"):
 
-    [a + g e_z ,  ([α]x + [ω]x²) R ,  J^T (σ e),  J^T (σ (1 - e))]     force rows (N)
-    [0         , -[a + g e_z]x R   ,  ...                         ] θ = J^T F_known - I_b α - ω × I_b ω
+    [a + g e_z ,  ([α]x + [ω]x²) R ,  J^T (σ e),  J^T (σ (1 - e)),  0  ]     force rows (N)
+    [0         , -[a + g e_z]x R   ,  ...                         ,  Γ  ] θ = J^T F_known - m c × (α × c + ω × (ω × c))
 
-(moment rows, divided by the platform radius to be in N like the force rows). The inertia is
-the configured one (about the centre of mass; it is not identifiable from normal motion: the
-tour's angular accelerations are ~0.01 rad/s²). f_c is one Coulomb friction for all six legs.
+(moment rows, divided by the platform radius to be in N like the force rows), Γ's column k
+``r_k (r_k · α) + (r_k · ω) (ω × r_k)`` with r_k = R e_k: I_b α + ω × I_b ω for I_b = R diag(I)
+R^T, the principal inertia about the centre of mass in the platform frame. The moment's term
+of second order in the centre of mass (c = R c_p, base frame) comes from the last accepted
+load. The inertia needs angular acceleration (the identify maneuver's ~1 rad/s²; the tour's
+~0.01 rad/s² leave it at its prior): it is **identified** when its standard deviations are
+below INERTIA_STD_LIMIT of it, otherwise the applied inertia is the configured shape scaled
+with the mass. f_c is one Coulomb friction for all six legs.
 σ_i is leg i's smooth sign tanh(l̇_i / v_c) of a fast leg rate (the length difference through
 a LEG_RATE_HZ low-pass) passed through the same filter as the forces (tanh of the filtered
 rate does not commute with the filter and biased f_c low at 1-3 Hz). e_i is 1 while leg i's
@@ -42,7 +47,8 @@ estimate is **accepted** only when the data support it, **rejected** with the re
 
 The covariance is ``σ² (Φ^T Φ + prior)^-1`` with σ² the measured residual variance (at least
 the assumed noise) times the samples' correlation length (the filter makes neighbouring samples
-alike: ``sample rate / (2 cutoff)``). Units SI; poses base frame; actuators 1-6.
+alike: ``sample rate / (2 cutoff)``); a standard deviation is never reported above the prior's
+(a parameter the data do not inform keeps its prior). Units SI; poses base frame; actuators 1-6.
 """
 
 from __future__ import annotations
@@ -63,7 +69,8 @@ Array = NDArray[np.float64]
 #: the parameters, in order (the last: the friction of the legs whose motion does not
 #: support an estimate, a nuisance parameter never reported)
 PARAMETERS = (
-    "mass", "first_moment_x", "first_moment_y", "first_moment_z", "friction", "friction_unsupported"
+    "mass", "first_moment_x", "first_moment_y", "first_moment_z", "friction",
+    "friction_unsupported", "inertia_x", "inertia_y", "inertia_z",
 )  # fmt: skip
 N_THETA = _kernels.N_THETA
 #: assumed noise of one equation (N): pressure noise through J^T, acceleration noise
@@ -75,6 +82,11 @@ RESIDUAL_LIMIT = 150.0
 MASS_STD_LIMIT = 0.012
 COM_STD_LIMIT = 0.006
 FRICTION_STD_LIMIT = 60.0
+#: the principal inertia is identified (applied instead of the scaled configured one) when
+#: each standard deviation is below this fraction of its value and each value is within
+#: INERTIA_PLAUSIBLE times the configured one
+INERTIA_STD_LIMIT = 0.10
+INERTIA_PLAUSIBLE = (0.3, 3.0)
 #: the least time (s) of samples before any verdict
 MIN_TIME = 0.5
 #: samples between two solutions
@@ -185,6 +197,12 @@ class LoadEstimate:
     accepted_com: Array = field(default_factory=lambda: np.zeros(3))
     accepted_friction: float = 0.0
     accepted_at: float = math.nan  # s of samples when first accepted
+    #: principal inertia about the centre of mass (kg m², platform frame) and its one sigma
+    inertia: Array = field(default_factory=lambda: np.full(3, math.nan))
+    inertia_std: Array = field(default_factory=lambda: np.full(3, math.nan))
+    #: the last identified inertia; NaN until one is (the configured shape scaled with the
+    #: mass applies until then)
+    accepted_inertia: Array = field(default_factory=lambda: np.full(3, math.nan))
     #: one of FRICTION_STATUSES: ``none`` (no friction estimate accepted yet), ``estimated``
     #: (the accepted friction is from data that support it), ``held`` (the recent data do not
     #: support a new one: the last accepted friction stays)
@@ -275,9 +293,14 @@ class LoadIdentifier:
         self._lambda = math.exp(-self._decimation * period / memory_s)
         self._radius = platform_radius
         m = body.mass
-        self._prior_mean = np.array([m, *(m * body.com_offset), 0.0, 0.0])
-        # prior: ±50 % of the mass, ±0.2 m of centre of mass, ±1000 N of friction (1 sigma)
-        self._prior_diag = 1.0 / np.array([0.5 * m, 0.2 * m, 0.2 * m, 0.2 * m, 1000.0, 1000.0]) ** 2
+        inertia = np.asarray(body.inertia, dtype=np.float64)
+        self._prior_mean = np.array([m, *(m * body.com_offset), 0.0, 0.0, *inertia])
+        # prior: ±50 % of the mass, ±0.2 m of centre of mass, ±1000 N of friction, ±50 % of
+        # the configured inertia (1 sigma)
+        self._prior_diag = (
+            1.0
+            / np.array([0.5 * m, 0.2 * m, 0.2 * m, 0.2 * m, 1000.0, 1000.0, *(0.5 * inertia)]) ** 2
+        )
         self._prior_info = np.diag(self._prior_diag)
         # filter state: pose, its rate and acceleration, forces and their rate (views of one
         # array, which the kernel works on)
@@ -298,7 +321,7 @@ class LoadIdentifier:
         self._base = np.ascontiguousarray(geometry.base_joints, dtype=np.float64)
         self._plat = np.ascontiguousarray(geometry.platform_joints, dtype=np.float64)
         self._params = np.array(
-            [self._w, m, *body.inertia, body.moving_mass, body.gravity, viscous_damping,
+            [self._w, m, *body.com_offset, body.moving_mass, body.gravity, viscous_damping,
              platform_radius, FRICTION_VELOCITY, 2.0 * math.pi * LEG_RATE_HZ, EXCITATION_TIME,
              FRICTION_SPEED_MIN, FRICTION_STROKE_MIN]
         )  # fmt: skip
@@ -329,6 +352,8 @@ class LoadIdentifier:
         self.estimate = LoadEstimate()
         self.estimate.accepted_mass = self._body.mass
         self.estimate.accepted_com[:] = self._body.com_offset
+        self._params[1] = self._body.mass
+        self._params[2:5] = self._body.com_offset
 
     def update(self, pose: Array, forces: Array, dt: float, moving: bool) -> bool:
         """One cycle; returns True when a new solution was computed (every ``SOLVE_EVERY``
@@ -495,8 +520,10 @@ class LoadIdentifier:
             self._f - self._damping * l_dot - body.moving_mass * (l_ddot + g * legs.units[:, 2])
         )
         y = J.T @ transmitted
-        inertia = (R * body.inertia) @ R.T
-        y[3:] -= inertia @ alpha + np.cross(omega, inertia @ omega)
+        c = R @ self._params[2:5]  # the last accepted centre of mass, base frame
+        y[3:] -= self._params[1] * np.cross(
+            c, np.cross(alpha, c) + np.cross(omega, np.cross(omega, c))
+        )
         lin = a[:3].copy()
         lin[2] += g
         phi = self._phi
@@ -509,6 +536,10 @@ class LoadIdentifier:
         supported = self._supported()
         phi[:, 4] = J.T @ (sign * supported)
         phi[:, 5] = J.T @ (sign * (1.0 - supported))
+        phi[:3, 6:9] = 0.0
+        for k in range(3):
+            r = R[:, k]
+            phi[3:, 6 + k] = r * float(r @ alpha) + float(r @ omega) * np.cross(omega, r)
         phi[3:] /= self._radius
         y[3:] /= self._radius
         if not np.all(np.isfinite(phi)) or not np.all(np.isfinite(y)):
@@ -547,7 +578,13 @@ class LoadIdentifier:
         residual = math.sqrt(variance)
         correlation = max(1.0 / (self._decimation * self.period) / (2.0 * self.cutoff_hz), 1.0)
         scale = max(variance / NOISE**2, 1.0) * correlation
-        std = [math.sqrt(max(float(cov0[k, k]) * scale, 0.0)) for k in range(N_THETA)]
+        # one sigma, never above the prior's: the correlation scale is the data's, and a
+        # parameter the data do not inform keeps its prior
+        prior_sd = self._prior_diag
+        std = [
+            min(math.sqrt(max(float(cov0[k, k]) * scale, 0.0)), 1.0 / math.sqrt(prior_sd[k]))
+            for k in range(N_THETA)
+        ]
         mass = float(theta[0])
         est.mass, est.mass_std = mass, std[0]
         safe_mass = mass if mass > 1e-6 else 1e-6
@@ -555,6 +592,8 @@ class LoadIdentifier:
             est.com[k] = theta[1 + k] / safe_mass
             est.com_std[k] = std[1 + k] / safe_mass
         est.friction, est.friction_std = float(theta[4]), std[4]
+        est.inertia[:] = theta[6:9]
+        est.inertia_std[:] = std[6:9]
         est.residual = residual
         est.leg_speed[:], est.leg_stroke[:] = self.excitation()
         configured = self._body.mass
@@ -589,6 +628,14 @@ class LoadIdentifier:
             est.status, est.reason = "accepted", ""
             est.accepted_mass = est.mass
             est.accepted_com[:] = est.com
+            self._params[1] = est.mass  # the second-order moment term of the next samples
+            self._params[2:5] = est.com
+            lo, hi = INERTIA_PLAUSIBLE
+            configured = self._body.inertia
+            if np.all(est.inertia_std <= INERTIA_STD_LIMIT * np.abs(est.inertia)) and np.all(
+                (lo * configured <= est.inertia) & (est.inertia <= hi * configured)
+            ):
+                est.accepted_inertia[:] = est.inertia
             if friction_ok:
                 est.accepted_friction = max(est.friction, 0.0)
                 est.friction_status = "estimated"

@@ -11,11 +11,13 @@ import pytest
 from numpy.typing import NDArray
 
 from motiond import _identification as _kernels
+from motiond import identification
 from motiond.config import Config, load_config
 from motiond.demos import DEMOS, sine
 from motiond.identification import (
     FRICTION_SPEED_MIN,
     FRICTION_STROKE_MIN,
+    INERTIA_STD_LIMIT,
     MANEUVER_DURATION,
     RESIDUAL_LIMIT,
     LoadIdentifier,
@@ -247,6 +249,28 @@ def test_synthetic_exact_data_identify_the_load() -> None:
     assert est.com[0] == pytest.approx(0.1, abs=0.005)
 
 
+def test_the_inertia_is_applied_only_when_the_data_pin_it_down(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Exact inverse-dynamics forces (350 kg, principal inertia 24.5 / 24.5 / 43.75 kg m²):
+    with the assumed equation noise of 30 N the inertia's standard deviations are above
+    INERTIA_STD_LIMIT of it and no inertia is accepted (NaN: the scaled configured one
+    applies), while the estimate is within two of them of the truth; with an assumed noise
+    of 1 N it is accepted as estimated, within 15 % of the truth (these rotations of 3-8°
+    reach 0.3 rad/s²: the filter's and the kinematics' mismatch is what is left)."""
+    true = plant_config(350.0, 0.1).rigid_body().inertia
+    est = _synthetic(0.0).estimate
+    assert est.status == "accepted", est.reason
+    assert np.all(est.inertia_std > INERTIA_STD_LIMIT * np.abs(est.inertia))
+    assert np.all(np.isnan(est.accepted_inertia))
+    assert np.all(np.abs(est.inertia - true) <= 2.0 * est.inertia_std)
+    monkeypatch.setattr(identification, "NOISE", 1.0)
+    est = _synthetic(0.0).estimate
+    assert est.status == "accepted", est.reason
+    np.testing.assert_allclose(est.inertia, true, rtol=0.15)
+    np.testing.assert_array_equal(est.accepted_inertia, est.inertia)
+
+
 def test_residual_too_large_is_rejected() -> None:
     """Forces with 2 kN of noise per leg: the model does not fit; rejected, saying so."""
     est = _synthetic(2000.0).estimate
@@ -274,6 +298,8 @@ def test_kernels_agree_with_the_numpy_reference(plain: bool) -> None:
     np.testing.assert_allclose(b.com, a.com, rtol=1e-8, atol=1e-12)
     np.testing.assert_allclose(b.com_std, a.com_std, rtol=1e-8)
     assert b.friction == pytest.approx(a.friction, rel=1e-6, abs=1e-6)
+    np.testing.assert_allclose(b.inertia, a.inertia, rtol=1e-8)
+    np.testing.assert_allclose(b.inertia_std, a.inertia_std, rtol=1e-8)
     assert b.residual == pytest.approx(a.residual, rel=1e-6)
 
 
@@ -347,6 +373,20 @@ def test_identify_maneuver_identifies_the_load_within_5_s(mass: float, com_x: fl
     assert st.identified_mass == pytest.approx(mass, rel=0.05)
     assert math.hypot(st.identified_com[0] - com_x, st.identified_com[1]) < 0.02
     assert st.applied_mass == pytest.approx(mass, rel=0.05)
+    # the inertia: reported with its uncertainty, which the maneuver brings below the prior's
+    # ±50 %; applied only once identified (until then the configured shape, scaled)
+    true = plant_config(mass, com_x).rigid_body().inertia
+    configured_body = load_config(None).rigid_body()
+    configured = configured_body.inertia
+    assert np.all(st.identified_inertia_std < 0.5 * configured)
+    assert np.all(np.abs(st.identified_inertia - true) <= 2.0 * st.identified_inertia_std)
+    accepted = ls.controller.identifier.estimate.accepted_inertia
+    expected = (
+        accepted
+        if np.all(np.isfinite(accepted))
+        else configured * st.applied_mass / configured_body.mass
+    )
+    np.testing.assert_allclose(st.applied_inertia, expected, rtol=0.02)
     assert not st.identification_maneuver
     ends = [v for _, k, _, v in ls.recording.events if k == "identification" and "maneuver" in v]
     assert [v["maneuver"] for v in ends] == ["started", "done"]
