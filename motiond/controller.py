@@ -1024,6 +1024,7 @@ class Controller:
             ),
             "applied_mass": st.applied_mass,
             "applied_com": st.applied_com.tolist(),
+            "applied_inertia": st.applied_inertia.tolist(),
         }
 
     def _arrived(self, target_rel: Array, pose_b: Array) -> bool:

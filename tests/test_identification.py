@@ -392,6 +392,7 @@ def test_identify_maneuver_identifies_the_load_within_5_s(mass: float, com_x: fl
     assert [v["maneuver"] for v in ends] == ["started", "done"]
     assert ends[-1]["status"] == "applied"
     assert ends[-1]["mass"] == pytest.approx(mass, rel=0.05)
+    assert len(ends[-1]["inertia"]) == len(ends[-1]["applied_inertia"]) == 3
     assert np.max(np.abs(st.pose[:3])) < 0.005
 
 
