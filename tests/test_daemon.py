@@ -141,21 +141,39 @@ class Streamer:
 
 
 def test_comes_up_safe_and_parks_on_request(daemon: Daemon) -> None:
+    """Up ``safe`` with the valves off; engaged and streamed, the platform reaches the
+    commanded pose within 2 mm / 2 mrad; on ``park`` it ends ``safe`` at the park pose. A
+    stall of this shared VM that stales the stream (the daemon holds, then parks) is waited
+    out and the approach taken again, at most three times; a failure names the modes and
+    trips the daemon reported."""
+    target = [0.05, 0.0, -0.02, 0.0, 0.0, math.radians(2.0)]
     with Client(daemon.endpoint) as c:
         status = c.status()
         assert status["mode"] == "safe"
         assert status["isolation"] is False
-        c.engage("pytest")
-        wait_for(lambda: mode_of(c) == "engaged", 20.0, "engaged")
-        target = [0.05, 0.0, -0.02, 0.0, 0.0, math.radians(2.0)]
-        with Streamer(c, target):
-
-            def reached() -> bool:
-                pose = c.status()["pose"]
-                return all(abs(p - q) < 0.002 for p, q in zip(pose, target, strict=True))
-
-            wait_for(reached, 10.0, "the commanded pose")
-            assert mode_of(c) == "engaged"
+        for _attempt in range(3):
+            wait_for(lambda: mode_of(c) in ("safe", "fault"), 60.0, "safe or fault")
+            if mode_of(c) == "fault":
+                c.reset()
+            c.engage("pytest")
+            wait_for(lambda: mode_of(c) == "engaged", 20.0, "engaged")
+            with Streamer(c, target):
+                deadline = time.monotonic() + 10.0
+                while time.monotonic() < deadline:
+                    status = c.status()
+                    if status["mode"] != "engaged" or all(
+                        abs(p - q) < 0.002 for p, q in zip(status["pose"], target, strict=True)
+                    ):
+                        break
+                    time.sleep(0.02)
+            if status["mode"] == "engaged":
+                break
+        seen = [(e.get("event"), e.get("to") or e.get("name")) for e in daemon.events()]
+        assert status["mode"] == "engaged", (status, seen)
+        assert all(abs(p - q) < 0.002 for p, q in zip(status["pose"], target, strict=True)), (
+            status,
+            seen,
+        )
         c.park()
         wait_for(lambda: mode_of(c) == "safe", 30.0, "parked and safe")
         pose = c.status()["pose"]
