@@ -131,6 +131,11 @@ QUICK_SWEEP_HZ = (0.3, 1.0, 3.0)
 GOALS = "gain within ±1 dB and lag <= 15° (0.1-3 Hz), sine RMS <= 3 mm, peak within 10 % of ID"
 
 
+def combinations() -> list[list[str]]:
+    """All 2^7 combinations of FACTORS, each as its list of changes."""
+    return [[c for c in combo if c] for combo in itertools.product(*FACTORS)]
+
+
 def plant_config(changes: list[str]) -> Config:
     """The default config with the named changes applied (the plant's config)."""
     config = load_config(None)
@@ -284,6 +289,22 @@ def id_peak(config: Config, amplitude: float, frequency: float) -> float:
     return peak
 
 
+#: the sweeps: axis name, pose index and amplitude (5 mm in x, 0.25° in yaw)
+SWEEP_AXES = (("x", 0, 0.005), ("yaw", 5, math.radians(0.25)))
+
+
+def sweep_point(
+    variant: str, changes: list[str], learned: Any, axis: int, amplitude: float, frequency: float
+) -> complex:
+    """Platform over command at ``frequency`` on one axis (a fresh session: 1 s to settle,
+    then max(1 period, 1 s) fitted)."""
+    settle = 1.0
+    ls = _session(variant, changes, learned)
+    t, cmd, true, _ = _run(ls, sine(axis, amplitude, frequency), settle + max(1.0 / frequency, 1.0))
+    m = t >= settle
+    return fit(t[m], true[m, axis], frequency) / fit(t[m], cmd[m, axis], frequency)
+
+
 def measure(args: tuple[str, str, list[str], Any, tuple[float, ...], bool]) -> dict[str, Any]:
     """Every figure of one plant and controller."""
     label, variant, changes, learned, freqs, hold = args
@@ -296,14 +317,10 @@ def measure(args: tuple[str, str, list[str], Any, tuple[float, ...], bool]) -> d
     res["sine_rms_mm"] = float(np.sqrt(np.mean((true[m, 0] - cmd[m, 0]) ** 2)) * 1e3)
     res["peak_force_n"] = float(np.abs(forces[m]).max())
     res["id_peak_n"] = id_peak(plant_config(changes), 0.15, 1.0)
-    for axis_name, axis, amp in (("x", 0, 0.005), ("yaw", 5, math.radians(0.25))):
+    for axis_name, axis, amp in SWEEP_AXES:
         gains, lags = [], []
         for f in freqs:
-            settle, fit_time = 1.0, max(1.0 / f, 1.0)
-            ls = _session(variant, changes, learned)
-            t, cmd, true, _ = _run(ls, sine(axis, amp, f), settle + fit_time)
-            m = t >= settle
-            ratio = fit(t[m], true[m, axis], f) / fit(t[m], cmd[m, axis], f)
+            ratio = sweep_point(variant, changes, learned, axis, amp, f)
             gains.append(20 * math.log10(abs(ratio)))
             lags.append(-math.degrees(math.atan2(ratio.imag, ratio.real)))
         res[f"{axis_name}_gain_min_db"] = min(gains)
@@ -339,12 +356,9 @@ def robust_screen(changes: list[str]) -> tuple[float, str]:
     yaw sweeps at ROBUST_SCREEN_HZ, 1 s settle and 1 s fit) and a summary line."""
     learned = learn(changes)
     worst, parts = 0.0, []
-    for axis_name, axis, amp in (("x", 0, 0.005), ("yaw", 5, math.radians(0.25))):
+    for axis_name, axis, amp in SWEEP_AXES:
         for f in ROBUST_SCREEN_HZ:
-            ls = _session("robust", changes, learned)
-            t, cmd, true, _ = _run(ls, sine(axis, amp, f), 2.0)
-            m = t >= 1.0
-            gain = 20 * math.log10(abs(fit(t[m], true[m, axis], f) / fit(t[m], cmd[m, axis], f)))
+            gain = 20 * math.log10(abs(sweep_point("robust", changes, learned, axis, amp, f)))
             worst = gain if abs(gain) > abs(worst) else worst
             parts.append(f"{axis_name} {f:g} Hz {gain:+.2f}")
     return worst, ", ".join(parts)
@@ -502,7 +516,7 @@ def main() -> int:
     SENSOR_DELAY = args.sensor_delay  # the pool's workers fork after this
     for item in args.robust:
         name, _, text = item.partition("=")
-        if name not in ROBUST and name not in {f.name for f in dataclasses.fields(ControlConfig)}:
+        if name not in {f.name for f in dataclasses.fields(ControlConfig)}:
             parser.error(f"--robust {item}: no control field {name!r}")
         if text.lower() in ("true", "false"):
             ROBUST[name] = text.lower() == "true"
@@ -530,9 +544,9 @@ def main() -> int:
         plants += [(name, [name]) for name in CHANGES]
     else:
         for item in (n.strip() for n in args.plants.split(",") if n.strip()):
-            parts = [part.strip() for part in item.split(" + ")]  # a combination
             if item in ("nominal", "combos"):
                 continue
+            parts = [part.strip() for part in item.split(" + ")]  # a combination
             unknown = [part for part in parts if part not in CHANGES]
             if unknown:
                 parser.error(
@@ -549,7 +563,7 @@ def main() -> int:
     ]
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         if args.plants in ("all", "combos") and not args.no_combos and args.robust_screen:
-            combos = [[c for c in combo if c] for combo in itertools.product(*FACTORS)]
+            combos = combinations()
             screened = list(pool.map(robust_screen, combos))
             within = sum(1 for gain, _ in screened if abs(gain) <= 1.0)
             ranked = sorted(range(len(combos)), key=lambda i: -abs(screened[i][0]))
@@ -567,7 +581,7 @@ def main() -> int:
             lines.append("the eight worst combinations as last screened (no screening run)")
             plants += [(" + ".join(c), c) for c in SCREENED]
         elif args.plants in ("all", "combos") and not args.no_combos:
-            combos = [[c for c in combo if c] for combo in itertools.product(*FACTORS)]
+            combos = combinations()
             scores = list(pool.map(screen, combos, chunksize=4))
             worst = sorted(zip(scores, range(len(combos)), strict=True), reverse=True)[:8]
             lines.append("screening (baseline sine RMS, mm, 1-2 s), the eight worst of 128:")

@@ -1,4 +1,4 @@
-"""Online identification of the moving load: mass, centre of mass and Coulomb friction.
+"""Online identification of the moving load: mass, centre of mass, inertia and Coulomb friction.
 
 The platform's Newton-Euler equations (eqs. 4.72-4.80) are linear in the mass m and in the
 first moment s = m c (c the centre of mass from the platform origin, platform frame). With
@@ -252,6 +252,7 @@ class LoadIdentifier:
         "_prior_diag",
         "_prior_info",
         "_prior_mean",
+        "_prior_sd",
         "_pv",
         "_radius",
         "_solve_kernel",
@@ -295,12 +296,12 @@ class LoadIdentifier:
         m = body.mass
         inertia = np.asarray(body.inertia, dtype=np.float64)
         self._prior_mean = np.array([m, *(m * body.com_offset), 0.0, 0.0, *inertia])
-        # prior: ±50 % of the mass, ±0.2 m of centre of mass, ±1000 N of friction, ±50 % of
-        # the configured inertia (1 sigma)
-        self._prior_diag = (
-            1.0
-            / np.array([0.5 * m, 0.2 * m, 0.2 * m, 0.2 * m, 1000.0, 1000.0, *(0.5 * inertia)]) ** 2
+        # prior (1 sigma): ±50 % of the mass, ±0.2 m of centre of mass, ±1000 N of friction,
+        # ±50 % of the configured inertia
+        self._prior_sd = np.array(
+            [0.5 * m, 0.2 * m, 0.2 * m, 0.2 * m, 1000.0, 1000.0, *(0.5 * inertia)]
         )
+        self._prior_diag = 1.0 / self._prior_sd**2
         self._prior_info = np.diag(self._prior_diag)
         # filter state: pose, its rate and acceleration, forces and their rate (views of one
         # array, which the kernel works on)
@@ -580,9 +581,8 @@ class LoadIdentifier:
         scale = max(variance / NOISE**2, 1.0) * correlation
         # one sigma, never above the prior's: the correlation scale is the data's, and a
         # parameter the data do not inform keeps its prior
-        prior_sd = self._prior_diag
         std = [
-            min(math.sqrt(max(float(cov0[k, k]) * scale, 0.0)), 1.0 / math.sqrt(prior_sd[k]))
+            min(math.sqrt(max(float(cov0[k, k]) * scale, 0.0)), float(self._prior_sd[k]))
             for k in range(N_THETA)
         ]
         mass = float(theta[0])

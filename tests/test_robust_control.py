@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motiond.config import Config, load_config
+from motiond.config.schema import PSI
 from motiond.demos import DEMOS, sine
 from motiond.lockstep import Lockstep, raw_setpoints
 
@@ -205,7 +206,7 @@ def test_config_robust_keeps_the_worst_combination_flat_at_3_hz() -> None:
             "spool_offset": np.array([0.02, 0, 0, 0, 0, 0]),
             "coulomb_friction": np.full(6, 300.0),
         },
-        "power_unit": {"supply_pressure": 2300 * 6894.757},
+        "power_unit": {"supply_pressure": 2300 * PSI},
     }
     robust = raw_setpoints(load_config(REPOSITORY / "config" / "robust.yaml"))
     _, plant_cfg = configs(plant)
