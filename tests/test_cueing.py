@@ -404,3 +404,43 @@ def test_optimal_weights_and_prediction_keys_are_validated() -> None:
     config = config_from_mapping({"cueing": {"optimal_split_time": 0.0}})
     assert config.cueing.optimal_split_time == 0.0
     OptimalCueing(config, DT).step(REST, np.zeros(3))  # held prediction still plans
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_optimal_released_pulse_returns_without_passing_neutral(axis: int) -> None:
+    """A 1 m/s² pulse (surge, then sway) held 5 s and released, 40 s in all, through the optimal option: the tilt and the whole roll/pitch angle cue the force's side, never point the other way by more than 0.05°, and end within 0.1° of neutral."""
+    cueing = OptimalCueing(CONFIG, DT)
+    tilts, angles = [], []
+    for k in range(round(40.0 / DT)):
+        f = REST.copy()
+        f[axis] += 1.0 if 100 <= k < 600 else 0.0
+        out = cueing.step(f, np.zeros(3))
+        # surge is cued nose up (negative pitch), sway right side down (positive roll)
+        sign = -1.0 if axis == 0 else 1.0
+        tilts.append(sign * float(out.tilt[1 if axis == 0 else 0]))
+        angles.append(sign * float(out.pose[4 if axis == 0 else 3]))
+    tilt, angle = np.array(tilts), np.array(angles)
+    assert tilt.max() > math.radians(2.0)  # the pulse was cued by tilt
+    assert tilt.min() > -math.radians(0.05)
+    assert angle.min() > -math.radians(0.05)
+    assert abs(angle[-1]) < math.radians(0.1)
+
+
+def test_optimal_yaw_after_a_held_rate_returns_without_passing_neutral() -> None:
+    """A 10°/s yaw rate held 2 s and stopped, 30 s in all, through the optimal option: yaw turns the rate's way, never the other way by more than 0.05°, and ends within 0.2° of neutral."""
+    cueing = OptimalCueing(CONFIG, DT)
+    yaws = []
+    for k in range(round(30.0 / DT)):
+        w = np.array([0.0, 0.0, math.radians(10.0) if 100 <= k < 300 else 0.0])
+        yaws.append(float(cueing.step(REST, w).pose[5]))
+    yaw = np.array(yaws)
+    assert yaw.max() > math.radians(1.0)
+    assert yaw.min() > -math.radians(0.05)
+    assert abs(yaw[-1]) < math.radians(0.2)
+
+
+@pytest.mark.parametrize("axis", [3, 4, 5])
+def test_optimal_rotation_sine_is_cued_at_high_frequency(axis: int) -> None:
+    """A 5°/s roll, pitch or yaw rate sine at 5 rad/s through the optimal option (commands only): the platform's rate gain is at least 0.3."""
+    gain, _ = omct_point(CONFIG, "optimal", axis, 5.0, math.radians(5.0), plant=False)
+    assert gain > 0.3

@@ -22,10 +22,12 @@ again (warm start; osqp ``update`` of the linear cost and the bounds only).
 Constraints (hard): displacement, velocity and acceleration boxes, the tilt angle and the tilt
 rate (``tilt_rate_limit``), roll/pitch/yaw within ``rotation_limit``, and the false-rotation
 band: roll and pitch rate within the vehicle's rate +/- (``tilt_rate_limit`` + |vehicle
-rate|). Whatever the solver returns, the applied input then passes a governor that keeps every
-axis able to stop inside its box with the acceleration limit (``p + v|v| / 2A <= P``, an
-invariant set of the double integrator), the tilt rate and the band, so the output never
-leaves the box by construction.
+rate|). The side rule: the tilt stays on the side of the low-passed vehicle force it cues, the
+rotation angle on the side of the vehicle's rate now; with none, each only returns towards
+neutral (no inversion past centre). Whatever the solver returns, the applied input then
+passes a governor that keeps every axis able to stop inside its box with the acceleration
+limit (``p + v|v| / 2A <= P``, an invariant set of the double integrator), the tilt rate, the
+band and the side rule, so the output never leaves the box by construction.
 """
 
 from __future__ import annotations
@@ -95,6 +97,8 @@ class Channel:
         "s_r",
         "s_t",
         "s_v",
+        "sided",
+        "sides",
         "solved",
         "solver",
         "split",
@@ -299,10 +303,15 @@ class Channel:
         if translation:
             rows += [np.eye(n)[self.s_p], np.eye(n)[self.s_v]]
             bounds += [limits.position, limits.velocity]
+        # the side rule (step, _side): the row of the tilt and of the rotation angle alone
+        sided: list[tuple[int, int, float, int]] = []  # (state, kind, bound, row)
         if tilt:
+            sided.append((self.s_t, 0, limits.tilt, len(rows)))
             rows.append(np.eye(n)[self.s_t])
             bounds.append(limits.tilt)
         if tilt or rotation:
+            if rotation and not tilt:  # yaw: the angle row is the rotation angle's
+                sided.append((self.s_r, 1, limits.angle, len(rows)))
             angle = np.zeros(n)
             if tilt:
                 angle[self.s_t] = 1.0
@@ -310,7 +319,16 @@ class Channel:
                 angle[self.s_r] = 1.0
             rows.append(angle)
             bounds.append(limits.angle)
+        if rotation and tilt:  # the rotation angle alone gets rows of its own
+            sided.append((self.s_r, 1, limits.angle, len(rows)))
+            rows.append(np.eye(n)[self.s_r])
+            bounds.append(limits.angle)
         Sel = np.array(rows)
+        self.sided = [
+            (s_x, kind, bound, nv + row + len(rows) * np.arange(nb))
+            for s_x, kind, bound, row in sided
+        ]
+        self.sides = np.zeros(2)
         cons_u = np.eye(nv)
         cons_s = np.vstack([Sel @ Gam[k] for k in block_end])
         # false rotation: the roll/pitch rate (tilt + rotation) within the vehicle's rate
@@ -372,6 +390,15 @@ class Channel:
             half = self.limits.tilt_rate + np.abs(center)
             lo[-self.band :] = center - half
             hi[-self.band :] = center + half
+        for s_x, kind, bound, rows in self.sided:
+            # stay on the side of the vehicle's sustained force (tilt) or its rate (rotation),
+            # or return to neutral: the angle at every block end >= min(angle, 0), or mirrored
+            side, angle = self._side(kind), float(x[s_x])
+            self.sides[kind] = side  # the governor keeps the same side
+            if side >= 0.0:
+                lo[rows] += bound + min(angle, 0.0)
+            if side <= 0.0:
+                hi[rows] -= bound - max(angle, 0.0)
         self.solver.update(q=q, l=lo, u=hi)
         result = self.solver.solve(raise_error=False)
         u = self.u
@@ -385,11 +412,24 @@ class Channel:
         self.state[:] = self.Ad0 @ x + self.Bd0 @ u + self.Ed0 @ w
         return u
 
+    def _side(self, kind: int) -> float:
+        """The side the tilt (``kind`` 0) or the rotation angle (1) may take: the sign
+        of ``s f_low`` (the vehicle's low-passed specific force, m/s², which ``s g theta_t``
+        cues) or of the vehicle's angular rate now (rad/s); 0 within ``SIDE_DEADBAND`` of none
+        (then it only returns towards neutral)."""
+        if kind == 0:
+            value = self.gravity_sign * float(self.held[0])
+        else:
+            value = float(self.reference[1] + self.reference[3])
+        dead = SIDE_DEADBAND[kind]
+        return 1.0 if value > dead else -1.0 if value < -dead else 0.0
+
     def _govern(self, u: Array, rate: float) -> None:
         """Clip the first input so that every axis can still stop inside its box (see module).
 
         ``rate``: the vehicle's angular rate of this channel now (rad/s), for the false-rotation
-        band of roll and pitch.
+        band of roll and pitch. The tilt and the rotation angle keep the sides :meth:`step` took
+        (:meth:`_side`).
         """
         lim, dt, x = self.limits, self.dt, self.state
         if self.has_translation:
@@ -405,6 +445,7 @@ class Channel:
         if self.has_tilt:
             q_hi = min(lim.tilt_rate, (lim.tilt - theta_t) / dt)
             q_lo = max(-lim.tilt_rate, (-lim.tilt - theta_t) / dt)
+            q_lo, q_hi = _keep_side(float(self.sides[0]), theta_t, dt, q_lo, q_hi)
             u[self.i_qt] = min(max(float(u[self.i_qt]), q_lo), q_hi)
         if self.has_rotation:
             angle = theta_t + float(x[self.s_r])
@@ -415,6 +456,7 @@ class Channel:
                 half = lim.tilt_rate + abs(rate)
                 q_hi = min(q_hi, rate + half - q_t)
                 q_lo = max(q_lo, rate - half - q_t)
+            q_lo, q_hi = _keep_side(float(self.sides[1]), float(x[self.s_r]), dt, q_lo, q_hi)
             u[self.i_qr] = min(max(float(u[self.i_qr]), q_lo), q_hi) if q_lo <= q_hi else -q_t
 
     def position(self) -> tuple[float, float]:
@@ -428,6 +470,21 @@ class Channel:
         tilt = float(self.state[self.s_t]) if self.has_tilt else 0.0
         rot = float(self.state[self.s_r]) if self.has_rotation else 0.0
         return tilt, tilt + rot
+
+
+SIDE_DEADBAND = (1e-3, 1e-4)
+"""What counts as no vehicle force (m/s²) and no vehicle rate (rad/s, 0.006°/s) for the side
+rule: a trace's rounding (a rate of 1e-15 after a turn) must not pick a side."""
+
+
+def _keep_side(side: float, angle: float, dt: float, lo: float, hi: float) -> tuple[float, float]:
+    """Rate bounds (rad/s) narrowed so that ``angle + q dt`` does not cross neutral against
+    ``side`` (+1: stays >= min(angle, 0); -1: <= max(angle, 0); 0: both, towards neutral)."""
+    if side >= 0.0:
+        lo = max(lo, (min(angle, 0.0) - angle) / dt)
+    if side <= 0.0:
+        hi = min(hi, (max(angle, 0.0) - angle) / dt)
+    return lo, hi
 
 
 def move_blocks(horizon: int) -> list[int]:
