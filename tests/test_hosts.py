@@ -544,14 +544,17 @@ def test_moog_length_and_mda_modes(daemon: Daemon) -> None:
             host.close()
 
 
-def test_telemetry_input_through_the_cueing(daemon: Daemon) -> None:
-    """A sender sends 'engage', then binary surge-acceleration samples at 100 Hz: the
-    platform surges forward; malformed datagrams and a disallowed sender are counted and move
-    nothing; 'park' parks."""
+@pytest.mark.parametrize("algorithm", ["classical", "optimal"])
+def test_telemetry_input_through_the_cueing(daemon: Daemon, algorithm: str) -> None:
+    """With the cueing option named: a sender sends 'engage', then binary surge-acceleration
+    samples at 100 Hz: the platform surges forward; malformed datagrams and a disallowed
+    sender are counted and move nothing; 'park' parks."""
     port = free_udp_port()
     target = ("127.0.0.1", port)
+    config = config_from_mapping({"cueing": {"algorithm": algorithm}})
     with host_link(daemon, "telemetry") as link:
-        adapter = TelemetryInput(Config(), link, f"127.0.0.1:{port}")
+        adapter = TelemetryInput(config, link, f"127.0.0.1:{port}")
+        assert adapter.cueing.algorithm == algorithm
         adapter.start()
         sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         outsider = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
