@@ -146,6 +146,7 @@ class Point:
     peak: float = math.nan  # largest |pose| while fitted (SI)
     modes: list[str] = field(default_factory=list)
     rejected: int = 0  # reject events while it streamed (the parser's; rate-limited: at least)
+    shaped: float = math.nan  # fraction of the cycles the plan (or the box) took, not the law
     error: str = ""
 
 
@@ -153,13 +154,16 @@ class Point:
 #: less than a quarter of the command (scaling to the limit alone gives -6 dB at 200 %) fails
 MOVED_DB = -12.0
 
+#: the command path's regimes counted in the state's ``loop`` (docs/zenoh.md)
+REGIMES = ("command_tracked_cycles", "command_shaped_cycles", "command_boxed_cycles")
+
 #: s of the neutral pose at rest streamed after each sine (benchmarks/latency.py's come_to_rest)
 REST = 0.8
 
 
 def stream_point(
     c: Client,
-    states: list[tuple[float, Array, Array, str]],
+    states: list[tuple[float, Array, Array, str, tuple[int, ...]]],
     rejects: list[dict[str, Any]],
     p: Point,
     rate: float,
@@ -184,7 +188,7 @@ def stream_point(
             break
         pose[p.axis] = p.amplitude * math.sin(w * t)
         velocity[p.axis] = p.amplitude * w * math.cos(w * t)
-        c.send_pose(pose, velocity if with_velocity else None)
+        c.send_pose(pose, velocity if with_velocity else None, stamp=now)  # the pose's time
         commands.append((now, pose[p.axis]))
         next_t += 1.0 / rate
         delay = next_t - time.monotonic()
@@ -215,6 +219,11 @@ def stream_point(
             p.setpoint_gain_db, p.setpoint_lag_deg = gain, lag
     p.peak = float(np.max(np.abs(out)))
     p.modes = sorted({s[3] for s in rows})
+    # the regimes' counters are refreshed once a second: the fitted stretch's states read
+    # (roughly) the cycles of the stretch one second earlier, which is inside the sine
+    first_count, last_count = rows[0][4], rows[-1][4]
+    cycles = [b - a for a, b in zip(first_count, last_count, strict=True)]
+    p.shaped = (cycles[1] + cycles[2]) / sum(cycles) if sum(cycles) > 0 else math.nan
 
 
 def lockstep_point(
@@ -304,7 +313,7 @@ def run_daemon(
 ) -> dict[str, Any]:
     """One daemon for a (rate, velocity) series of points; returns its summary and trips."""
     d = DaemonProcess(args.config, tmp / f"{name}.log")
-    states: list[tuple[float, Array, Array, str]] = []
+    states: list[tuple[float, Array, Array, str, tuple[int, ...]]] = []
     rejects: list[dict[str, Any]] = []
     try:
         with Client(d.endpoint) as c:
@@ -316,6 +325,7 @@ def run_daemon(
                         np.asarray(s["pose"]),
                         np.asarray(s["setpoint"]),
                         str(s["mode"]),
+                        tuple(int(s["loop"].get(k, 0)) for k in REGIMES),
                     )
                 )
             )
@@ -359,8 +369,10 @@ def row(
 
 def judge(p: Point, with_velocity: bool) -> str:
     """PASS / FAIL against the targets of the module docstring."""
-    notes = ("" if p.modes == ["engaged"] else f" (modes {p.modes})") + (
-        f" ({p.rejected} commands rejected)" if p.rejected else ""
+    notes = (
+        ("" if p.modes == ["engaged"] else f" (modes {p.modes})")
+        + (f" ({p.rejected} commands rejected)" if p.rejected else "")
+        + (f" (shaped {p.shaped:.0%})" if p.shaped > 0.0 else "")
     )
     if p.level > 100:  # inside the box, never past the command, <= 45 deg at 1 Hz, and moving
         ok = (

@@ -107,6 +107,7 @@ def main() -> int:
                 last_loop: dict[str, float] = {"t": start}
                 while True:
                     now = time.monotonic()
+                    stamp = time.time()  # the time the pose is for, on the stamps' clock
                     if now >= end:
                         break
                     send_late.append(now - next_t)
@@ -116,7 +117,7 @@ def main() -> int:
                         pose[i] = amp * math.sin(w * t)
                         velocity[i] = amp * w * math.cos(w * t)
                     try:
-                        c.send_pose(pose, velocity)
+                        c.send_pose(pose, velocity, stamp=stamp)
                     except ClientError as exc:  # e.g. not engaged right after a trip
                         errors[f"send: {str(exc)[:60]}"] += 1
                     next_t += 1.0 / STREAM_RATE

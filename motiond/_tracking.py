@@ -72,6 +72,27 @@ def hold_kernel(hold: Array, tau: float, horizon: float, ref: Array) -> None:
             ref[3, i] = j
 
 
+def _speed_held(
+    velocity: float, acceleration: float, toward: float, limit: float, jerk: float, dt: float
+) -> float:
+    """The next acceleration that holds the speed at ``limit`` (m/s or rad/s) instead of
+    passing it: along the motion (the sign of ``toward``, the speed the law would reach),
+    the largest ``a'`` within the jerk limit of ``a`` (``|a' - a| <= J dt``) with
+    ``v + (a + a') dt/2 + max(a', 0)²/2J <= limit``; NaN if even ``a - J dt`` cannot keep it
+    (never from a state whose ``|v| + a²/2J`` along the motion is within the limit: the jerk
+    limit the other way keeps that sum)."""
+    sign = 1.0 if toward > 0.0 else -1.0
+    v, a = sign * velocity, sign * acceleration
+    room = limit - v - 0.5 * a * dt  # what the next speed may add, (a + a') dt/2 - a dt/2 ...
+    if room <= 0.0:
+        held = 2.0 * room / dt
+    else:
+        held = jerk * (math.sqrt(0.25 * dt * dt + 2.0 * room / jerk) - 0.5 * dt)
+    if held < a - jerk * dt * (1.0 + 1e-9):
+        return math.nan
+    return sign * min(held, a + jerk * dt)
+
+
 def _advance(
     pose: Array,
     velocity: Array,
@@ -85,7 +106,8 @@ def _advance(
 ) -> bool:
     """One period with the jerk ``u`` (clipped to the jerk limit) if the next state keeps the
     acceleration (an excess up to ``tolerance`` of it clamped when ``clamp``), the speed once
-    the acceleration has ramped to 0 (``|v| + a²/2J``) and the stop in the box; the state
+    the acceleration has ramped to 0 (``|v| + a²/2J``; an excess up to ``tolerance`` held at
+    the limit when ``clamp``, :func:`_speed_held`) and the stop in the box; the state
     advanced in place (True) or left as it was (False)."""
     nxt_a, nxt_v, nxt_p = work[0], work[1], work[2]
     clamped = False
@@ -106,9 +128,17 @@ def _advance(
             u[i] = (nxt_a[i] - acceleration[i]) / dt
         v = (acceleration[i] + nxt_a[i]) * (0.5 * dt) + velocity[i]
         a = nxt_a[i]
-        speed = abs(v) + (0.5 * a * a / limits[JERK, i] if a * v > 0.0 else 0.0)
-        if not (speed <= limits[VELOCITY, i]):
-            return False
+        jerk, vlim = limits[JERK, i], limits[VELOCITY, i]
+        speed = abs(v) + (0.5 * a * a / jerk if a * v > 0.0 else 0.0)
+        if not (speed <= vlim):
+            if not clamp or not (speed <= (1.0 + tolerance) * vlim):
+                return False
+            a = _speed_held(velocity[i], acceleration[i], v, vlim, jerk, dt)
+            if not (abs(a) <= limits[ACCELERATION, i]):  # NaN fails: beyond the jerk limit
+                return False
+            nxt_a[i] = a
+            u[i] = (a - acceleration[i]) / dt
+            v = (acceleration[i] + a) * (0.5 * dt) + velocity[i]
         p = pose[i] + dt * (velocity[i] + dt * (0.5 * acceleration[i] + (dt / 6.0) * u[i]))
         high = limits[HIGH, i]
         room = (high - p) if v >= 0.0 else (high + p)  # to the face ahead
@@ -176,4 +206,6 @@ def track_kernel(
 
 #: the compiled kernels (the plain ones without numba)
 load_hold_kernel = KernelLoader(globals(), (), "hold_kernel")
-load_track_kernel = KernelLoader(globals(), ("braking_distance", "_advance"), "track_kernel")
+load_track_kernel = KernelLoader(
+    globals(), ("braking_distance", "_speed_held", "_advance"), "track_kernel"
+)

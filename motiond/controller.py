@@ -376,6 +376,18 @@ class Controller:
         """Name of the client that engaged (watched through its liveliness token)."""
         return self._client
 
+    def command_path_cycles(self) -> dict[str, int]:
+        """Cycles of each regime of the stream tracker since start (docs/trajectory.md):
+        ``command_tracked_cycles`` (the law follows the stream's hold),
+        ``command_shaped_cycles`` (the receding-horizon plan shapes it) and
+        ``command_boxed_cycles`` (the generator stops inside the box)."""
+        t = self.tracker
+        return {
+            "command_tracked_cycles": t.tracked_cycles,
+            "command_shaped_cycles": t.shaped_cycles,
+            "command_boxed_cycles": t.boxed_cycles,
+        }
+
     def command(
         self,
         pose: Array,

@@ -412,7 +412,10 @@ class Daemon:
             if now - last_summary >= 1.0:  # percentiles here, off the loop's thread
                 last_summary = now
                 rate = self.config.loop.rate_hz
-                self._loop_summary = self.stats.summary(rate, last=int(rate * 10))
+                self._loop_summary = {
+                    **self.stats.summary(rate, last=int(rate * 10)),
+                    **self.controller.command_path_cycles(),
+                }
             while self._side_events:
                 ev = self._side_events.popleft()
                 self.log.info(ev.kind, reason=ev.reason, t=round(ev.t, 4), **ev.values)
@@ -444,7 +447,10 @@ class Daemon:
         bridge_class: Any = BridgeProcess if self.config.zenoh.bridge_process else Bridge
         cfg = self.config
         period = 1.0 / cfg.loop.rate_hz
-        self._loop_summary = self.stats.summary(cfg.loop.rate_hz)
+        self._loop_summary = {
+            **self.stats.summary(cfg.loop.rate_hz),
+            **self.controller.command_path_cycles(),
+        }
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         # `kill -USR1 PID` writes every thread's stack to the log: for a daemon that seems stuck
         faulthandler.register(signal.SIGUSR1, all_threads=True)
@@ -500,7 +506,7 @@ class Daemon:
             self.driver.close()
             for s, handler in previous.items():
                 signal.signal(s, handler)
-        summary = self.stats.summary(cfg.loop.rate_hz)
+        summary = {**self.stats.summary(cfg.loop.rate_hz), **self.controller.command_path_cycles()}
         self.log.info(
             "stopped", mode=self.controller.mode.value, **summary, **self.latency.summary()
         )

@@ -1285,6 +1285,18 @@ def published_state_schema() -> dict[str, Any]:
             "period_error_p99_s": {"type": "number", "description": "period error p99 (s)"},
             "compute_p50_s": {"type": "number", "description": "compute time p50 (s)"},
             "overruns": {"type": "integer", "description": "overrun cycles since start"},
+            "command_tracked_cycles": {
+                "type": "integer",
+                "description": "cycles the tracking law followed the stream since start",
+            },
+            "command_shaped_cycles": {
+                "type": "integer",
+                "description": "cycles the shaping plan moved the setpoint since start",
+            },
+            "command_boxed_cycles": {
+                "type": "integer",
+                "description": "cycles the generator stopped inside the box since start",
+            },
         },
         "description": "the loop's timing figures",
     }

@@ -869,13 +869,17 @@ class StreamShaper:
         "_box",
         "_count",
         "_curvature",
+        "_curvature_before",
         "_curvature_time",
         "_curvatures",
+        "_curvatures_before",
         "_demand",
         "_have_acceleration",
         "_kink",
         "_last_acceleration",
+        "_later",
         "_poses",
+        "_same_sign",
         "_sample",
         "_speed",
         "_times",
@@ -911,8 +915,12 @@ class StreamShaper:
         self._work = np.zeros(AXES)
         self._kink = np.zeros(AXES)
         self._curvature = np.zeros(AXES)
+        self._curvature_before = np.zeros(AXES)
         self._curvature_time = 0.0
         self._curvatures = False
+        self._curvatures_before = False
+        self._later = np.zeros(AXES)
+        self._same_sign = np.zeros(AXES, dtype=bool)
         self._last_acceleration = np.zeros(AXES)
         self._have_acceleration = False
         self._sample = StreamSample()
@@ -944,11 +952,16 @@ class StreamShaper:
         themselves, not on the hold's extrapolated derivatives (whose error, up to ~(w T)^2 / 3
         at the newest sample, would scale a sine exactly at a limit).
 
-        With three samples the velocity and acceleration are the central differences at the
-        middle one, ``(p2 - p0) / (t2 - t0)`` (or the given velocity) and ``(v2 - v0) / (t2 -
-        t0)`` (or the poses' curvature): for a sine they read low by (w T)^2 / 6 (at most
-        1.6 % at 5 Hz streamed at 100 Hz), so a stream exactly at a limit is never scaled and
-        one beyond it is scaled to just under it; the tracker tolerates the small remainder.
+        With three samples the velocity is the central difference at the middle one,
+        ``(p2 - p0) / (t2 - t0)`` (or the given velocity), and the acceleration the smaller of
+        the last two interval accelerations ``(v2 - v1) / (t2 - t1)`` and ``(v1 - v0) / (t1 -
+        t0)`` (or of the poses' last two curvatures), 0 when they differ in sign. Each is the
+        stream's mean over its span, so for exact samples of a feasible stream none exceeds
+        the limit (for a sine they read low by about (w T)^2 / 6, at most 1.6 % at 5 Hz
+        streamed at 100 Hz: a stream exactly at a limit is never scaled, one beyond it is
+        scaled to just under it); and a jump in one interval alone (a sine started at speed
+        after a pause, which the kink test misses when the intervals differ: 16 ms then 2 ms
+        at 500 Hz read 1.45 A and scaled a 50 % sine to 0.68) is not a demand.
         """
         demand, work = self._demand, self._work
         np.divide(np.abs(self._poses[2]), self._box, out=demand)
@@ -958,22 +971,31 @@ class StreamShaper:
             np.divide(np.abs(s.acceleration), self._acceleration, out=work)
             np.maximum(demand, work, out=demand)
             return
-        t0, _, t2 = self._times
-        span = t2 - t0
+        t0, t1, t2 = self._times
         if velocity is None:
             np.subtract(self._poses[2], self._poses[0], out=work)
-            work /= span
+            work /= t2 - t0
         else:
             work[:] = velocity
         np.abs(work, out=work)
         work /= self._speed
         np.maximum(demand, work, out=demand)
-        if velocity is None:
-            np.abs(self._curvature, out=work)  # the quadratic's curvature, at t1
+        later = self._later
+        if velocity is None:  # the quadratic's curvature at t1, and the one before it
+            later[:] = self._curvature
+            work[:] = self._curvature_before if self._curvatures_before else self._curvature
         else:
-            np.subtract(self._velocities[2], self._velocities[0], out=work)
-            work /= span
-            np.abs(work, out=work)
+            v = self._velocities
+            np.subtract(v[2], v[1], out=later)
+            later /= t2 - t1
+            np.subtract(v[1], v[0], out=work)
+            work /= t1 - t0
+        np.multiply(work, later, out=self._kink)  # free until _kinked
+        np.greater(self._kink, 0.0, out=self._same_sign)
+        np.abs(work, out=work)
+        np.abs(later, out=later)
+        np.minimum(work, later, out=work)
+        work *= self._same_sign
         work /= self._acceleration
         np.maximum(demand, work, out=demand)
 
@@ -1066,6 +1088,8 @@ class StreamShaper:
                     s.acceleration += curvature
                 else:
                     s.acceleration[:] = curvature
+                self._curvature_before[:] = self._curvature
+                self._curvatures_before = self._curvatures
                 self._curvature[:] = curvature
                 self._curvature_time = t1
                 self._curvatures = True
@@ -1140,8 +1164,8 @@ class StreamTracker:
       at ``-λ``, so the small jumps of the hold at each new sample are smoothed over a few ms
       and a stream on a smooth curve is reproduced without lag), while ``|u|`` stays within
       the jerk limit and the next state within the speed, acceleration and braking limits
-      (a next acceleration a little beyond its limit, the hold's error at a peak, is held at
-      the limit, and what that leaves is corrected at a lower bandwidth, ``SLOWER``);
+      (a next acceleration or speed a little beyond its limit, the hold's error at a peak, is
+      held at the limit, and what that leaves is corrected at a lower bandwidth, ``SLOWER``);
     * *fade-in* (a stream the law cannot take up at once: its start off the setpoint's
       state): the reference is ``q + c (r - q)``, ``q`` the setpoint's pose when the fade
       began, ``r`` the hold, ``c`` a quintic smoothstep from 0 to 1 over ``fade`` s or
@@ -1202,6 +1226,7 @@ class StreamTracker:
         "_slowers",
         "_stream",
         "_stream_rows",
+        "_taken_up",
         "_track_kernel",
         "_track_work",
         "_tracking",
@@ -1240,6 +1265,7 @@ class StreamTracker:
         self._stream = StreamSample(*self._stream_rows)
         self._have = False
         self._tracking = False
+        self._taken_up = False
         self._boxed = False
         self._sample = generator._sample  # the generator's output object, shared
         self._ref = np.zeros((4, AXES))  # the reference: pose, velocity, acceleration, jerk
@@ -1281,6 +1307,7 @@ class StreamTracker:
             self._gen.reset(s.pose.copy(), s.velocity.copy(), s.acceleration.copy())
         self._have = False
         self._tracking = False
+        self._taken_up = False
         self._boxed = False
         self._fade_start = math.nan
         self._fade_pending = False
@@ -1299,11 +1326,13 @@ class StreamTracker:
             if not self._have:
                 self._last_now = math.nan
             self._tracking = False
+            self._taken_up = False
             self._boxed = self._boxed and self._have
             self._fade_pending = True
             self._samples = 0
         self._samples += 1
         if sample.step:  # a step is shaped to rest (no fade)
+            self._taken_up = False
             self._fade_start = math.nan
             self._fade_pending = False
         self._have = True
@@ -1396,8 +1425,9 @@ class StreamTracker:
     def _track(self) -> bool:
         """One period of the tracking law, at its bandwidth or, where that would ask more
         than the limits allow (after a clamped stretch near a limit), at a lower one
-        (``SLOWER``, only while it was tracking a moving reference it had taken up: a gentler
-        correction of what a clamp left, instead of a plan; a resting reference is reached
+        (``SLOWER``, only for a moving reference of a stream it had taken up, also after
+        the plan's cycles: a gentler correction of what a clamp or the plan left, instead of
+        more plan; a resting reference is reached
         by the plan instead, time-optimally and without overshoot). The arithmetic is
         :func:`motiond._tracking.track_kernel`. True if the sample advanced."""
         s, gen = self._sample, self._gen
@@ -1408,7 +1438,7 @@ class StreamTracker:
             s.acceleration,
             self._gains,
             self._slowers,
-            self._tracking and not self._fade_pending,
+            (self._tracking or self._taken_up) and not self._fade_pending,
             self.SATURATION,
             gen._limits,
             gen.period,
@@ -1459,6 +1489,7 @@ class StreamTracker:
         if self._track():
             if self._samples >= 3:  # the hold has all its derivatives: the stream is taken up
                 self._fade_pending = False
+                self._taken_up = True
             return s
         if (
             self._fade_pending and not self._stream.step and float(np.abs(self._ref_v).max()) > 1e-6

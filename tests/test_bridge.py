@@ -211,6 +211,14 @@ def test_accepted_pose_reaches_the_inbox(bridge: Bridge, client: Client) -> None
     assert command.stamp is not None and abs(command.stamp - time.time()) < 1.0
     assert before <= command.received <= time.monotonic()
     assert bridge.counters["accepted"] == 1 and bridge.counters["rejected"] == 0
+    # the time the pose is for, given: it travels as the stamp; a non-finite one never leaves
+    stamp = time.time() - 0.004
+    seq = client.send_pose(pose, stamp=stamp)
+    wait_for(lambda: bridge.inbox.latest_pose().seq == seq, what="the stamped pose")  # type: ignore[union-attr]
+    assert bridge.inbox.latest_pose().stamp == stamp  # type: ignore[union-attr]
+    with pytest.raises(ValueError, match="stamp must be a finite time"):
+        client.send_pose(pose, stamp=math.nan)
+    assert bridge.counters["accepted"] == 2 and bridge.counters["rejected"] == 0
 
 
 HOSTILE = [

@@ -40,12 +40,14 @@ def stream(
     jitter: float = 0.001,
     seed: int = 0,
     skip: float = 0.0,
+    shaped: list[int] | None = None,
 ) -> tuple[Array, Array, Array, Array]:
     """Engage, then stream ``path(t) -> (pose, velocity)`` on ``axis`` for ``seconds``; returns
     the times from the stream's start, the command at those times, the setpoint and the
     measured pose on that axis (one row per cycle). ``skip``: the fraction of cycles after
     which the loop's clock skips a deadline (the next cycle comes two periods later, told
-    that the last one overran), at random."""
+    that the last one overran), at random. ``shaped``: filled with the count of cycles the
+    tracker's law did not take (plan or box) at each cycle."""
     ls = Lockstep(CONFIG, seed=seed)
     assert ls.engage(30.0)
     rng = np.random.default_rng(seed)
@@ -74,6 +76,9 @@ def stream(
         command.append(path(now - start)[0])
         setpoint.append(float(ls.controller.state.setpoint[axis]))
         measured.append(float(ls.controller.state.pose[axis]))
+        if shaped is not None:
+            regimes = ls.controller.command_path_cycles()
+            shaped.append(regimes["command_shaped_cycles"] + regimes["command_boxed_cycles"])
         assert ls.controller.mode.value == "engaged"
     return np.array(t), np.array(command), np.array(setpoint), np.array(measured)
 
@@ -174,3 +179,24 @@ def test_a_sine_at_the_speed_limit_is_followed_with_a_fifth_of_the_deadlines_ski
     gain, lag = gain_and_lag(t, measured, command, 0.5, after=1.0, periods=2)
     assert abs(gain) < 0.5, gain
     assert abs(lag) < 10.0, lag
+
+
+@pytest.mark.parametrize(("axis", "frequency"), [(4, 2.0), (1, 5.0)])
+def test_poses_alone_at_the_speed_or_acceleration_limit_stay_with_the_law(
+    axis: int, frequency: float
+) -> None:
+    """Poses alone, 100 Hz with arrival jitter, a sine at the largest amplitude Table 1.2
+    allows at that frequency (pitch 2 Hz: V/w, 30 deg/s at its peaks; sway 5 Hz: A/w^2): after
+    0.5 s no cycle is left to the plan or the box, and over four periods after 1 s the
+    setpoint is within 1 dB and 10 degrees of the command."""
+    w = 2 * math.pi * frequency
+    speed = CONFIG.envelope.velocity if axis < 3 else CONFIG.envelope.angular_velocity
+    amplitude = min(speed / w, ACCELERATION[axis] / w**2)
+    shaped: list[int] = []
+    t, command, setpoint, _ = stream(
+        axis, sine(amplitude, frequency), 3.0, with_velocity=False, shaped=shaped
+    )
+    counts = np.array(shaped)
+    assert counts[-1] - counts[t >= 0.5][0] == 0, counts[-1] - counts[t >= 0.5][0]
+    gain, lag = gain_and_lag(t, setpoint, command, frequency, after=1.0, periods=4)
+    assert abs(gain) <= 1.0 and abs(lag) <= 10.0, (gain, lag)

@@ -142,7 +142,8 @@ class Streamer:
 
 def test_comes_up_safe_and_parks_on_request(daemon: Daemon) -> None:
     """Up ``safe`` with the valves off; engaged and streamed, the platform reaches the
-    commanded pose within 2 mm / 2 mrad; on ``park`` it ends ``safe`` at the park pose. A
+    commanded pose within 2 mm / 2 mrad, and the status counts the cycles the plan shaped
+    the move; on ``park`` it ends ``safe`` at the park pose. A
     stall of this shared VM that stales the stream (the daemon holds, then parks) is waited
     out and the approach taken again, at most three times; a failure names the modes and
     trips the daemon reported."""
@@ -174,6 +175,15 @@ def test_comes_up_safe_and_parks_on_request(daemon: Daemon) -> None:
             status,
             seen,
         )
+        # the command path's regimes are counted in the status (refreshed once a second)
+        wait_for(
+            lambda: c.status()["loop"]["command_shaped_cycles"] > 0, 3.0, "shaped cycles counted"
+        )
+        loop = c.status()["loop"]
+        assert all(
+            isinstance(loop[k], int) and loop[k] >= 0
+            for k in ("command_tracked_cycles", "command_shaped_cycles", "command_boxed_cycles")
+        ), loop
         c.park()
         wait_for(lambda: mode_of(c) == "safe", 30.0, "parked and safe")
         pose = c.status()["pose"]

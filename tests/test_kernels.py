@@ -372,6 +372,40 @@ def test_track_kernel_compiled_is_the_plain_law(
         np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
 
 
+@settings(deadline=None, max_examples=300)
+@given(
+    speed=st.floats(0.0, 1.0),
+    acceleration=st.floats(-1.0, 1.0),
+    sign=st.sampled_from([1.0, -1.0]),
+    rotation=st.booleans(),
+)
+def test_speed_held_keeps_the_speed_within_the_limit_and_the_jerk(
+    speed: float, acceleration: float, sign: float, rotation: bool
+) -> None:
+    """From a state whose speed once its acceleration has ramped to 0 (``|v| + a²/2J`` along
+    the motion) is within the limit: the held next acceleration is within the jerk limit
+    of the current one, and the next state's speed in the same measure within the limit;
+    NaN never."""
+    tr = CONFIG.envelope
+    limit, alim, jerk = (
+        (tr.angular_velocity, tr.angular_acceleration, tr.angular_jerk)
+        if rotation
+        else (tr.velocity, tr.acceleration, tr.jerk)
+    )
+    dt = 0.001
+    a = acceleration * alim
+    v = speed * limit
+    if a > 0.0:  # keep the state inside: |v| + a^2/2J <= limit
+        v = min(v, limit - 0.5 * a * a / jerk)
+    v, a = sign * v, sign * a
+    held = _tracking._speed_held(v, a, sign, limit, jerk, dt)
+    assert math.isfinite(held)
+    assert abs(held - a) <= jerk * dt * (1.0 + 1e-9)
+    nxt = v + 0.5 * (a + held) * dt
+    along = sign * held
+    assert sign * nxt + (0.5 * along * along / jerk if along > 0.0 else 0.0) <= limit * (1.0 + 1e-9)
+
+
 def _signatures_added_by_a_lockstep_run() -> list[str]:
     """In this process: a controller on the embedded default (its warm-up), then engage, a
     streamed sine, a NaN length and its trip in lockstep; the kernel signatures the run added,

@@ -39,7 +39,10 @@ STATE_FIELDS = {
     "fluid_temperature_c", "isolation", "trips", "fk_iterations", "fk_residual", "condition",
     "loop", "identification",
 }  # fmt: skip
-LOOP_FIELDS = {"rate_hz", "period_error_p99_s", "compute_p50_s", "overruns"}
+LOOP_FIELDS = {
+    "rate_hz", "period_error_p99_s", "compute_p50_s", "overruns", "command_tracked_cycles",
+    "command_shaped_cycles", "command_boxed_cycles",
+}  # fmt: skip
 IDENTIFICATION_FIELDS = {
     "status", "mass", "mass_std", "com", "com_std", "inertia", "inertia_std", "friction",
     "friction_std", "residual", "applied_mass", "applied_com", "applied_inertia", "maneuver",
@@ -379,6 +382,9 @@ def snapshot(**changes: Any) -> StateSnapshot:
             "period_error_p99_s": 3e-5,
             "compute_p50_s": 1e-4,
             "overruns": 0,
+            "command_tracked_cycles": 1200,
+            "command_shaped_cycles": 30,
+            "command_boxed_cycles": 0,
         },
     }
     fields.update(changes)

@@ -848,6 +848,32 @@ def test_a_sine_started_at_full_speed_from_a_resting_stream_is_not_scaled(
 
 
 @pytest.mark.parametrize("with_velocity", [True, False])
+def test_a_sine_started_after_a_pause_at_another_rate_is_not_scaled(with_velocity: bool) -> None:
+    """A resting stream at 100 Hz, a 16 ms pause, then a 500 Hz stream of a sine on roll at
+    half of A/w^2 at 3 Hz started at its full speed (intervals 10, 16, then 2 ms: the jump in
+    one long interval alone), and the same sine at 120 %: the first is never scaled (scale
+    1 at every sample), the second is (below 0.9 within its first period)."""
+    w = 2 * math.pi * 3.0
+    scales = {}
+    for level in (0.5, 1.2):
+        amplitude = level * ENV.angular_acceleration / w**2
+        shaper = StreamShaper(ENV)
+        times = [0.01 * k for k in range(50)] + [0.506 + 0.002 * k for k in range(500)]
+        start = times[50]
+        seen = []
+        for now in times:
+            p, v = np.zeros(6), np.zeros(6)
+            if now >= start:
+                p[3] = amplitude * math.sin(w * (now - start))
+                v[3] = amplitude * w * math.cos(w * (now - start))
+            sample = shaper.update(p, v if with_velocity else None, now)
+            seen.append(float(sample.scale[3]))
+        scales[level] = seen
+    assert min(scales[0.5]) == 1.0, min(scales[0.5])
+    assert min(scales[1.2][50:217]) < 0.9, min(scales[1.2][50:217])
+
+
+@pytest.mark.parametrize("with_velocity", [True, False])
 def test_skipped_cycles_do_not_put_the_setpoint_behind_the_stream(with_velocity: bool) -> None:
     """A 5 Hz sine on x at A/w^2 (the acceleration limit) streamed at 100 Hz from the
     generator's rest, the tracker stepped on a 1 kHz clock that skips the next deadline

@@ -153,10 +153,11 @@ def _pose(args: argparse.Namespace) -> int:
                 else:
                     axis, amplitude, frequency = sine
                     w = 2.0 * math.pi * frequency
+                    stamp = time.time()  # the time the pose is for, on the stamps' clock
                     t = time.monotonic() - start
                     pose[axis] = base[axis] + amplitude * math.sin(w * t)
                     velocity[axis] = amplitude * w * math.cos(w * t)
-                    client.send_pose(pose, velocity)
+                    client.send_pose(pose, velocity, stamp=stamp)
                 sent += 1
                 deadline += period
                 delay = deadline - time.monotonic()

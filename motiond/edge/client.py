@@ -236,18 +236,28 @@ class Client:
 
     # -- streams ----------------------------------------------------------------------------
 
-    def send_pose(self, pose: Sequence[float], velocity: Sequence[float] | None = None) -> int:
+    def send_pose(
+        self,
+        pose: Sequence[float],
+        velocity: Sequence[float] | None = None,
+        stamp: float | None = None,
+    ) -> int:
         """Send a neutral-relative pose (m, rad) and optionally its time derivative (m/s,
-        rad/s); with the next ``seq``, ``stamp = time.time()`` and the session token.
-        Returns the seq. ClientError before a successful :meth:`engage`."""
+        rad/s); with the next ``seq``, the session token and ``stamp``: the time the pose is
+        for (s, ``time.time()``'s clock; default now). A client that computes its pose for a
+        time should pass that time: the daemon's hold differentiates the poses against their
+        stamps (docs/trajectory.md). Returns the seq. ClientError before a successful
+        :meth:`engage`, ValueError for a stamp that is not a finite number."""
         if self.token is None or self._pose_pub is None:
             raise ClientError("not engaged: call engage() first (commands carry its token)")
+        if stamp is not None and not math.isfinite(stamp):
+            raise ValueError(f"stamp must be a finite time in s, got {stamp!r}")
         message: dict[str, Any] = {"pose": _six(pose, "pose")}
         if velocity is not None:
             message["velocity"] = _six(velocity, "velocity")
         self._seq += 1
         message["seq"] = self._seq
-        message["stamp"] = time.time()
+        message["stamp"] = time.time() if stamp is None else float(stamp)
         message["token"] = self.token
         self._pose_pub.put(json.dumps(message).encode())
         return self._seq

@@ -46,7 +46,21 @@ from safety.shm import Seqlock
 Array = NDArray[np.float64]
 
 MODES = ("safe", "engaging", "engaged", "holding", "parking", "fault")
-LOOP_KEYS = ("rate_hz", "period_error_p99_s", "compute_p50_s", "overruns")
+LOOP_KEYS = (
+    "rate_hz",
+    "period_error_p99_s",
+    "compute_p50_s",
+    "overruns",
+    "command_tracked_cycles",
+    "command_shaped_cycles",
+    "command_boxed_cycles",
+)
+LOOP_COUNTS = (
+    "overruns",
+    "command_tracked_cycles",
+    "command_shaped_cycles",
+    "command_boxed_cycles",
+)
 # pose slot: pose 6, velocity 6, has velocity, seq (nan: none), stamp (nan: none), received,
 # session (the engagement it was accepted for; exact in a float up to 2**53)
 POSE_SIZE = 17
@@ -347,7 +361,8 @@ def _snapshot(v: Array) -> StateSnapshot:
     arrays = [v[STATE_SCALARS + 6 * k : STATE_SCALARS + 6 * (k + 1)].copy() for k in range(8)]
     i = STATE_SCALARS + 48
     loop: dict[str, float | int] = {k: float(v[i + j]) for j, k in enumerate(LOOP_KEYS)}
-    loop["overruns"] = int(loop["overruns"])
+    for key in LOOP_COUNTS:
+        loop[key] = int(loop[key])
     load = unpack_load(v[i + len(LOOP_KEYS) : i + len(LOOP_KEYS) + LOAD_SIZE])
     return StateSnapshot(
         t=float(v[0]),
