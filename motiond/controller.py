@@ -1134,6 +1134,8 @@ class Controller:
         cycle (the transport delay compensated) and follows it, or lets the generator shape
         it. A pose outside the workspace is clamped to its boundary and approached at rest.
         """
+        if self.use_trajectory and not self.stream.spaced(cmd.sent):
+            return  # too soon after the last sample taken: the hold goes on from that one
         shaped = self.stream.update(cmd.pose, cmd.velocity if cmd.has_velocity else None, cmd.sent)
         velocity: Array | None = None
         if not self.use_trajectory:  # raw setpoints, as the thesis did: neither scaled nor held

@@ -863,6 +863,9 @@ class StreamShaper:
     #: limit is a kink (:meth:`_kinked`): exactly the jump whose central difference would read
     #: as a demand above the limit; a sine at k A/w^2 sampled every T jumps by only k A wT
     KINK_FACTOR = 2.0
+    #: s: a sample sent closer than this (and than half the last interval) after the last
+    #: one taken is skipped (:meth:`spaced`)
+    MIN_SPACING = 0.001
 
     __slots__ = (
         "_acceleration",
@@ -981,7 +984,7 @@ class StreamShaper:
         work /= self._speed
         np.maximum(demand, work, out=demand)
         later = self._later
-        if velocity is None:  # the quadratic's curvature at t1, and the one before it
+        if velocity is None:  # the quadratic's curvature (at its nodes' mean), the one before
             later[:] = self._curvature
             work[:] = self._curvature_before if self._curvatures_before else self._curvature
         else:
@@ -1041,6 +1044,18 @@ class StreamShaper:
         kink /= self._acceleration
         return bool(np.any(kink > threshold))
 
+    def spaced(self, sent: float) -> bool:
+        """False for a sample sent less than ``MIN_SPACING`` s, and less than half the last
+        interval, after the last one this shaper took: its caller skips it and the hold goes
+        on from the last one (docs/trajectory.md, "Irregular streams"). Three samples a
+        fraction of a millisecond apart make the hold's derivatives divide the stream's
+        curvature by that fraction. True otherwise, and for a time going backwards or not a
+        number (:meth:`update` restarts on those)."""
+        if self._count < 2:
+            return True
+        t = self._times
+        return not (0.0 < sent - t[2] < min(self.MIN_SPACING, 0.5 * (t[2] - t[1])))
+
     def update(self, pose: Array, velocity: Array | None, sent: float) -> StreamSample:
         """Add a sample (finite 6-vectors, already accepted; ``sent`` in s) and return the state
         to aim at. Never raises on finite input."""
@@ -1078,20 +1093,22 @@ class StreamShaper:
                 s.velocity += w2 * p[2]
                 c0, c1, c2 = 2.0 / (d01 * d02), -2.0 / (d01 * d12), 2.0 / (d02 * d12)
                 curvature = self._work
-                np.multiply(p[0], c0, out=curvature)  # the acceleration at t1 ...
+                # the acceleration at the nodes' mean (exact for a cubic, at any spacing) ...
+                np.multiply(p[0], c0, out=curvature)
                 curvature += c1 * p[1]
                 curvature += c2 * p[2]
+                mean = (t0 + t1 + t2) / 3.0
                 # ... carried to t2 with the jerk of the last two curvatures (a cubic's)
                 np.subtract(curvature, self._curvature, out=s.acceleration)
                 if self._curvatures:
-                    s.acceleration *= (t2 - t1) / (t1 - self._curvature_time)
+                    s.acceleration *= (t2 - mean) / (mean - self._curvature_time)
                     s.acceleration += curvature
                 else:
                     s.acceleration[:] = curvature
                 self._curvature_before[:] = self._curvature
                 self._curvatures_before = self._curvatures
                 self._curvature[:] = curvature
-                self._curvature_time = t1
+                self._curvature_time = mean
                 self._curvatures = True
                 self._velocities[2] = s.velocity
             else:

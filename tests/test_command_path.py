@@ -41,13 +41,16 @@ def stream(
     seed: int = 0,
     skip: float = 0.0,
     shaped: list[int] | None = None,
+    irregular: float = 0.0,
 ) -> tuple[Array, Array, Array, Array]:
     """Engage, then stream ``path(t) -> (pose, velocity)`` on ``axis`` for ``seconds``; returns
     the times from the stream's start, the command at those times, the setpoint and the
     measured pose on that axis (one row per cycle). ``skip``: the fraction of cycles after
     which the loop's clock skips a deadline (the next cycle comes two periods later, told
     that the last one overran), at random. ``shaped``: filled with the count of cycles the
-    tracker's law did not take (plan or box) at each cycle."""
+    tracker's law did not take (plan or box) at each cycle. ``irregular``: each interval
+    between sends is 1/rate times 1 + ``irregular`` * U(-1, 1) (the poses exact for their
+    send times). Samples arrive in the order they were sent, as over Zenoh."""
     ls = Lockstep(CONFIG, seed=seed)
     assert ls.engage(30.0)
     rng = np.random.default_rng(seed)
@@ -62,8 +65,10 @@ def stream(
             pose, velocity = np.zeros(6), np.zeros(6)
             pose[axis], velocity[axis] = x, v
             arrival = next_send + delay + jitter * rng.random()
+            if pending:
+                arrival = max(arrival, pending[-1][0])
             pending.append((arrival, next_send, pose, velocity if with_velocity else None))
-            next_send += 1.0 / rate
+            next_send += (1.0 + irregular * (2.0 * rng.random() - 1.0)) / rate
         pending.sort(key=lambda item: item[0])
         while pending and pending[0][0] <= now + 1e-12:
             _, sent, sample, sample_velocity = pending.pop(0)
@@ -200,3 +205,19 @@ def test_poses_alone_at_the_speed_or_acceleration_limit_stay_with_the_law(
     assert counts[-1] - counts[t >= 0.5][0] == 0, counts[-1] - counts[t >= 0.5][0]
     gain, lag = gain_and_lag(t, setpoint, command, frequency, after=1.0, periods=4)
     assert abs(gain) <= 1.0 and abs(lag) <= 10.0, (gain, lag)
+
+
+@pytest.mark.parametrize("with_velocity", [True, False])
+def test_an_irregular_500_hz_stream_at_the_acceleration_limit_is_followed(
+    with_velocity: bool,
+) -> None:
+    """x at 5 Hz and A/w^2, sent at 500 Hz with each interval 0.2-3.8 ms at random (poses
+    exact for their send times, 1 ms of arrival jitter, in order): over four periods after
+    1 s the setpoint is within 0.5 dB and 5 degrees of the command."""
+    w = 2 * math.pi * 5.0
+    amplitude = ACCELERATION[0] / w**2
+    t, command, setpoint, _ = stream(
+        0, sine(amplitude, 5.0), 2.0, with_velocity=with_velocity, rate=500.0, irregular=0.9
+    )
+    gain, lag = gain_and_lag(t, setpoint, command, 5.0, after=1.0, periods=4)
+    assert abs(gain) <= 0.5 and abs(lag) <= 5.0, (gain, lag)
