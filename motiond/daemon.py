@@ -403,6 +403,14 @@ class Daemon:
 
     # --- the side thread -----------------------------------------------------------------
 
+    def _loop_figures(self, last: int | None = None) -> dict[str, Any]:
+        """The loop's timing (over the ``last`` cycles, or all buffered) and the command path's
+        regime counts: the status's ``loop`` and the stop line (docs/zenoh.md)."""
+        return {
+            **self.stats.summary(self.config.loop.rate_hz, last=last),
+            **self.controller.command_path_cycles(),
+        }
+
     def _side(self, done: threading.Event) -> None:
         tty = self.options.status_line and sys.stdout.isatty()
         last_status = 0.0
@@ -412,10 +420,7 @@ class Daemon:
             if now - last_summary >= 1.0:  # percentiles here, off the loop's thread
                 last_summary = now
                 rate = self.config.loop.rate_hz
-                self._loop_summary = {
-                    **self.stats.summary(rate, last=int(rate * 10)),
-                    **self.controller.command_path_cycles(),
-                }
+                self._loop_summary = self._loop_figures(last=int(rate * 10))
             while self._side_events:
                 ev = self._side_events.popleft()
                 self.log.info(ev.kind, reason=ev.reason, t=round(ev.t, 4), **ev.values)
@@ -447,10 +452,7 @@ class Daemon:
         bridge_class: Any = BridgeProcess if self.config.zenoh.bridge_process else Bridge
         cfg = self.config
         period = 1.0 / cfg.loop.rate_hz
-        self._loop_summary = {
-            **self.stats.summary(cfg.loop.rate_hz),
-            **self.controller.command_path_cycles(),
-        }
+        self._loop_summary = self._loop_figures()
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         # `kill -USR1 PID` writes every thread's stack to the log: for a daemon that seems stuck
         faulthandler.register(signal.SIGUSR1, all_threads=True)
@@ -506,7 +508,7 @@ class Daemon:
             self.driver.close()
             for s, handler in previous.items():
                 signal.signal(s, handler)
-        summary = {**self.stats.summary(cfg.loop.rate_hz), **self.controller.command_path_cycles()}
+        summary = self._loop_figures()
         self.log.info(
             "stopped", mode=self.controller.mode.value, **summary, **self.latency.summary()
         )
